@@ -61,6 +61,7 @@ def info(
     con.print(t)
     con.print("success rates: " + ", ".join(f"{k} {_pct(v)}" for k, v in s.success_rate.items()))
     con.print("sensors: " + ", ".join(f"{k} {v}" for k, v in s.sensors.items()))
+    con.print(f"actions: {s.angles}")
     con.print(f"[green]{s.verdict}[/green]")
 
 

@@ -104,6 +104,11 @@ class FakeSimulator:
         point = np.array([x0 + rng.uniform(0.5, 39.5), y0 + rng.uniform(1, 9)], dtype=np.float32)
         return point, 0.0
 
+    def action_angle(
+        self, object_name: str, pose: np.ndarray, action: int, point_px: np.ndarray
+    ) -> float:
+        return 0.0
+
 
 def constant_map(image: np.ndarray, explorations: Any, affordance: str) -> np.ndarray:
     """An affordance map source for tests: brighter to the right, independent of inputs."""

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from vtdata import schema as S
+from vtdata.protocol import describe
 from vtdata.store import affordance_labels, file_sha256, load_dataset, open_dataset
 
 
@@ -26,6 +27,7 @@ class Summary:
     per_action: dict[str, dict[str, int]]  # action -> outcome name -> count
     success_rate: dict[str, float]  # affordance -> share of its samples that succeed
     sensors: dict[str, str]  # sensor -> "present" | "partial" | "absent"
+    angles: str  # how the actions were aimed (vtdata.protocol.describe)
     verdict: str
 
 
@@ -110,5 +112,6 @@ def summarize(path: str | os.PathLike[str]) -> Summary:
         per_action=per_action,
         success_rate=success,
         sensors=sensors,
+        angles=describe(ds),
         verdict=f"valid (vt_format {S.FORMAT_VERSION}, every field checked)",
     )

@@ -2,12 +2,13 @@
 
 An episode is one mass configuration of an object, at one pose in the camera image, and one
 affordance (``grasp`` or ``push_translate``). It starts with ``n_explorations`` random explorations
-(where a random explorer would try, :meth:`Simulator.sample_exploration`, each tried and scored by
-the simulator); the agent stands at the last of them. Each action moves the manipulation point by
-one of 8 directions and one of 5 step sizes *taken together*; the simulator tries the action at the
-new location with the last exploration's angle (gripper closing axis, or push direction) and
-scores it exactly. The episode ends on success (``terminal``) or when ``budget`` attempts have been
-spent (``timeout``).
+(where a random explorer would try, :meth:`Simulator.sample_exploration`, each tried and scored
+by the simulator); the agent stands at the last of them. Each action moves the manipulation point
+by one of 8 directions and one of 5 step sizes *taken together*; the simulator tries the action at
+the new location with the explorer's angle there (:meth:`Simulator.action_angle`: the fixed
+closing axis for a grasp, the inward normal of the nearest face for a push) and scores it
+exactly. The episode ends on success (``terminal``) or when ``budget`` attempts have been spent
+(``timeout``).
 
 Reward after the p-th attempt (paper eq. 5): ``r = 1 + 1 / (1 + e^p)`` on success, else 0. The
 agent's first move is attempt p = 1, so a first-attempt success earns 1.269 and every further step
@@ -137,6 +138,10 @@ class SimulatorLike(Protocol):
         self, object_name: str, pose: np.ndarray, action: int, rng: np.random.Generator
     ) -> tuple[np.ndarray, float]: ...
 
+    def action_angle(
+        self, object_name: str, pose: np.ndarray, action: int, point_px: np.ndarray
+    ) -> float: ...
+
 
 @dataclass(frozen=True)
 class Exploration:
@@ -254,6 +259,11 @@ class ExplorationEnv:
     def touch_dim(self) -> int:
         return TOUCH_DIMS[self.state]
 
+    def _try_here(self, ep: EpisodeState, point: np.ndarray) -> Exploration:
+        """Try at ``point`` with the angle the explorer uses there."""
+        angle = self.sim.action_angle(ep.object_name, ep.start.pose, ep.action, point)
+        return self._try(ep, point, angle)
+
     def _try(self, ep: EpisodeState, point: np.ndarray, angle: float) -> Exploration:
         trial = self.sim.try_action(
             ep.start.config_name,
@@ -333,12 +343,12 @@ class ExplorationEnv:
         return ep.explorations[: len(ep.explorations) - ep.n_attempts]
 
     def try_at(self, point: np.ndarray) -> Exploration:
-        """Try the episode's action at ``point`` (x, y px) with the last exploration's angle,
+        """Try the episode's action at ``point`` (x, y px) with the explorer's angle there,
         outside the step bookkeeping: how a framework without RL attempts the argmax of its map.
         The trial is recorded as an exploration."""
         ep = self._episode()
         point = np.clip(np.asarray(point, dtype=np.float32), 0.0, S.IMAGE_SIZE - 1.0)
-        trial = self._try(ep, point, ep.explorations[-1].angle)
+        trial = self._try_here(ep, point)
         ep.explorations.append(trial)
         return trial
 
@@ -352,7 +362,7 @@ class ExplorationEnv:
             raise VtError(f"action {action} is outside 0..{N_ACTIONS - 1}")
         last = ep.explorations[-1]
         point = move(last.point, int(action))
-        trial = self._try(ep, point, last.angle)
+        trial = self._try_here(ep, point)
         ep.explorations.append(trial)
         ep.n_attempts += 1
         p = ep.n_attempts

@@ -171,7 +171,7 @@ class TwoFingerResult:
     r_tau_a_m: np.ndarray
     r_tau_b_m: np.ndarray
     contact_height_m: float
-    collided_side: np.ndarray  # [n] +1 finger A landed on the object, -1 finger B, 0 none
+    collided_side: np.ndarray  # [n] +1 finger A landed on the object, -1 finger B, 0 none or both
     far_end_m: np.ndarray  # [n] farthest object point from the grasp axis on the CoM side
 
 
@@ -202,7 +202,9 @@ def two_finger_grasp(
     empty = ~np.isfinite(a_hi)
     over_a = a_hi > 0.5 * stroke_m
     over_b = a_lo < -0.5 * stroke_m
-    collided = np.where(over_a, 1, np.where(over_b, -1, 0)) * ~empty
+    # +1 finger A lands, -1 finger B, 0 neither or both (then the stop load sits on the axis)
+    landed = (over_a | over_b) & ~empty
+    collided = (over_a.astype(np.int64) - over_b.astype(np.int64)) * ~empty
     axis = snapped_axis(alpha)
     con = aligned_contacts(poly, point_m, axis, half)
     too_wide = (con.s_max - con.s_min) > stroke_m
@@ -235,7 +237,7 @@ def two_finger_grasp(
     mode[drop] = MODE_DROP
     miss = empty | (con.width_a < min_contact_m) | (con.width_b < min_contact_m)
     mode[miss] = MODE_MISS
-    mode[(collided != 0) | too_wide] = MODE_STROKE
+    mode[landed | too_wide] = MODE_STROKE
     return TwoFingerResult(
         mode=mode,
         contacts=con,
@@ -246,7 +248,7 @@ def two_finger_grasp(
         r_tau_a_m=r_a,
         r_tau_b_m=r_b,
         contact_height_m=h_c,
-        collided_side=np.where(too_wide & (collided == 0), 1, collided),
+        collided_side=collided,
         far_end_m=np.maximum(far, np.abs(lever)),
     )
 

@@ -259,6 +259,18 @@ def sample_boundary_points(poly: Polyomino, u: np.ndarray) -> tuple[np.ndarray, 
     return f.start[i] + along[:, None] * f.tangent[i], f.inward[i]
 
 
+def nearest_face(poly: Polyomino, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The outline face nearest each point [n, 2] m (object frame): (face index [n], distance
+    [n] m). Ties (a point at a corner) go to the lower face index."""
+    f = poly.faces
+    rel = np.asarray(points_m, dtype=np.float64)[:, None, :] - f.start[None]  # [n, F, 2]
+    along = np.clip(np.einsum("nfk,fk->nf", rel, f.tangent), 0.0, f.length[None])
+    gap = rel - along[..., None] * f.tangent[None]
+    dist = np.sqrt((gap**2).sum(-1))  # [n, F]
+    face = np.argmin(dist, axis=1)
+    return face, dist[np.arange(face.size), face]
+
+
 def ray_first_contact(
     poly: Polyomino, origin_m: np.ndarray, direction: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

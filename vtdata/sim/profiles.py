@@ -90,6 +90,10 @@ class TwoFingerParams:
     min_contact_m: float = 0.002  # a pad touching less than this of a face slips off
     touch_stop_n: float = 5.0  # arm stops when a descending finger lands on the object
     tool_length_m: float = 0.20  # FT 300 origin to pad centre (2F-85 + coupling)
+    # The closing axis in the image frame (rad, x = column). The camera rides on the hand and the
+    # agent moves without turning (paper III-B), so every grasp closes along this one axis and
+    # the object's orientation is what varies; 0 (along the image rows) is kept by both flips.
+    closing_axis_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -113,10 +117,9 @@ class PushParams:
     n_steps: int = 40  # midpoint steps over d (labels agree with 160 steps on 99.9 %)
     mu_table: tuple[float, float] = (0.25, 0.40)  # ABS on the table laminate, per trial
     mu_pusher: tuple[float, float] = (0.30, 0.70)  # fingertip skin on ABS, per trial
+    # The push direction is a function of the point: the inward normal of the face it touches.
     rotation_tol_rad: float = math.radians(5.0)  # below this the push "translates"
     beta: float = 0.5  # paper section II: rotation if the CoM moves less than beta d
-    direction_jitter_rad: float = math.radians(20.0)  # explorer's push direction about the normal
-    max_jitter_rad: float = math.radians(60.0)
     patch_m: float = 0.004  # fingertip contact patch edge (on the pad)
     tool_length_m: float = 0.20
 

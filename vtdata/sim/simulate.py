@@ -21,6 +21,7 @@ import numpy as np
 
 from vtdata import schema as S
 from vtdata.errors import VtError
+from vtdata.protocol import EXPLORER_KEY, explorer_provenance
 from vtdata.sim.profiles import Profile, get_profile, profile_to_dict
 from vtdata.sim.simulator import Simulator, TrialNoise
 from vtdata.store import Dataset
@@ -132,6 +133,7 @@ def simulate(
         "streams": "trial i, stream j: numpy SeedSequence(seed, spawn_key=(i, j)); "
         "j = 0 explorer, 1 physics, 2 camera noise",
         "parameters": profile_to_dict(prof),
+        EXPLORER_KEY: explorer_provenance(sim.closing_axis_rad, prof.push is not None),
     }
     return Dataset(
         name=prof.name,

@@ -25,6 +25,7 @@ from vtdata.sim.objects import (
     Polyomino,
     build_polyomino,
     config_mass_model,
+    nearest_face,
     ray_first_contact,
     sample_area_points,
     sample_boundary_points,
@@ -222,16 +223,43 @@ class Simulator:
         u = rng.random(3)
         return np.array([lo + (hi - lo) * u[0], lo + (hi - lo) * u[1], math.pi * (2 * u[2] - 1)])
 
+    @property
+    def closing_axis_rad(self) -> float:
+        """The gripper's closing axis in the image frame (rad); 0 for a suction cup (no axis)."""
+        return self.profile.grasp.closing_axis_rad if self.profile.grasp else 0.0
+
+    def push_direction(self, object_name: str, pose: np.ndarray, point_px: np.ndarray) -> float:
+        """The direction (rad, image frame) of a push at ``point_px``: the inward normal of the
+        outline face nearest the point (the face the fingertip touches)."""
+        poly = self.polyominoes[self._object(object_name)]
+        pose = np.asarray(pose, dtype=np.float64).reshape(1, 3)
+        p_obj, c, s = _to_object(
+            np.asarray(point_px, np.float64).reshape(1, 2), pose, self.profile.camera.m_per_px
+        )
+        face, _ = nearest_face(poly, p_obj)
+        nx, ny = poly.faces.inward[face[0]]
+        return float(math.atan2(s[0] * nx + c[0] * ny, c[0] * nx - s[0] * ny))
+
+    def action_angle(
+        self, object_name: str, pose: np.ndarray, action: int, point_px: np.ndarray
+    ) -> float:
+        """The angle every explorer uses at ``point_px``: the fixed closing axis for a grasp,
+        :meth:`push_direction` for a push."""
+        self._check_action(action)
+        if action == S.ACTION_GRASP:
+            return self.closing_axis_rad
+        return self.push_direction(object_name, pose, point_px)
+
     def sample_exploration(
         self, object_name: str, pose: np.ndarray, action: int, rng: np.random.Generator
     ) -> tuple[np.ndarray, float]:
         """Where a random explorer tries: (point_px float64 [2], angle_rad).
 
-        Grasp: a point uniform over the object's area; a two-finger closing axis uniform in
-        [-pi/2, pi/2) (a suction cup has no axis: 0). Push: a point uniform along the outline,
-        pushed along the inward normal turned by a clipped Gaussian jitter; the point returned
-        is where the fingertip first touches (redrawn while the fingertip, lowered
-        ``PUSH_STANDOFF_M`` behind it, would land on the object).
+        Grasp: a point uniform over the object's area, closing along the profile's fixed axis
+        (:attr:`closing_axis_rad`). Push: a point uniform along the outline, pushed along the
+        inward normal of its face; the point returned is where the fingertip first touches
+        (redrawn while the fingertip, lowered ``PUSH_STANDOFF_M`` behind it, would land on the
+        object).
         """
         self._check_action(action)
         i = self._object(object_name)
@@ -243,24 +271,10 @@ class Simulator:
         if action == S.ACTION_GRASP:
             u = rng.random(3)
             p_obj = sample_area_points(poly, u[None])[0]
-            angle = 0.0 if self.profile.suction else float(math.pi * (rng.random() - 0.5))
-            return pose[:2] + rot @ p_obj / cam.m_per_px, angle
-        params = self.profile.push
-        assert params is not None
+            return pose[:2] + rot @ p_obj / cam.m_per_px, self.closing_axis_rad
         for _ in range(_MAX_PUSH_DRAWS):
-            u = rng.random(1)
-            jitter = float(
-                np.clip(
-                    rng.standard_normal() * params.direction_jitter_rad,
-                    -params.max_jitter_rad,
-                    params.max_jitter_rad,
-                )
-            )
-            point, inward = sample_boundary_points(poly, u)
-            cj, sj = math.cos(jitter), math.sin(jitter)
-            d_obj = np.array(
-                [cj * inward[0, 0] - sj * inward[0, 1], sj * inward[0, 0] + cj * inward[0, 1]]
-            )
+            point, inward = sample_boundary_points(poly, rng.random(1))
+            d_obj = inward[0]
             start = point[0] - PUSH_STANDOFF_M * d_obj
             if poly.cell_at(start[None])[0] >= 0:
                 continue
