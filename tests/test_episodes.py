@@ -206,7 +206,11 @@ def test_one_episode_pixel_by_pixel_after_flips() -> None:
                 assert got == pytest.approx(want, abs=1e-5)
             labels = affordance_labels(ds.action, ds.outcome)
             assert item["label"].item() == labels[q, a]
-            assert item["affordance"].tolist() == [float(j == a) for j in range(4)]
+            # One mirror turns cw into ccw (same labels); two flips are a half turn.
+            mirrored = flip_h != flip_v
+            swap = {"push_cw": "push_ccw", "push_ccw": "push_cw"}
+            shown = swap.get(e["affordance"], e["affordance"]) if mirrored else e["affordance"]
+            assert item["affordance"].tolist() == [float(name == shown) for name in S.AFFORDANCES]
             for j, src in enumerate(s):
                 success = bool(labels[src, a] == 1)
                 assert item["support_label"][j].item() == float(success)
@@ -222,8 +226,10 @@ def test_one_episode_pixel_by_pixel_after_flips() -> None:
             if flip_v:
                 want_q = want_q[:, ::-1, :]
             assert np.array_equal(item["query_image"].numpy(), want_q)
-            # Touch: standardised with the training part's statistics (sklearn computes them).
-            want_touch = scaler.transform(ds.ft[s].astype(np.float64))
+            # Touch: mirrored with the scene (Fx, -Fy, Fz, -Tx, Ty, -Tz; this dataset keeps its
+            # recorded angles), standardised with the training part's statistics (sklearn).
+            signs = np.array([1, -1, 1, -1, 1, -1]) if mirrored else np.ones(6)
+            want_touch = scaler.transform(ds.ft[s].astype(np.float64) * signs)
             np.testing.assert_allclose(
                 item["support_touch"].numpy(), want_touch, rtol=1e-5, atol=1e-5
             )

@@ -17,18 +17,35 @@ Training draws fresh supports every epoch from ``(seed, epoch)`` (:meth:`Episode
 evaluation uses a fixed :class:`EpisodeList` per (fold, setting, k), saved as JSON with its sha256,
 so that every model is scored on the same episodes.
 
-**Flips** (``augment=True``; paper III-A "horizontal and vertical flips"): one draw per episode,
-applied to the query and every support alike. Pixel centres sit at integer coordinates (the
-convention of :func:`vtdata.store.disk_masks`), so for an image of ``H`` rows and ``W`` columns
+**Flips** (``augment=True``; paper III-A "horizontal and vertical flips") are symmetries of the
+whole episode, drawn once per episode and applied to the query and every support alike. Pixel
+centres sit at integer coordinates (the convention of :func:`vtdata.store.disk_masks`), so for an
+image of ``H`` rows and ``W`` columns
 
 * horizontal flip (columns reversed): ``x -> W - 1 - x``, ``angle -> pi - angle``;
 * vertical flip (rows reversed): ``y -> H - 1 - y``, ``angle -> -angle``;
 
 angles are then wrapped to ``[-pi, pi)``. A direction ``(cos a, sin a)`` in image axes (x right,
 y down) maps to ``(-cos a, sin a)`` under the horizontal flip and ``(cos a, -sin a)`` under the
-vertical one, which is what the two angle rules say; they hold for push directions (2 pi-periodic)
-and grasp closing axes (pi-periodic) alike. The disk is drawn before the flip; because the disk is
-symmetric about its centre this equals drawing it at the flipped point.
+vertical one. The disk is drawn before the flip; because the disk is symmetric about its centre
+this equals drawing it at the flipped point. A mirror of the scene also
+
+* turns clockwise into counter-clockwise: after one flip (not two) a ``push_cw`` episode is a
+  ``push_ccw`` episode with the same labels, and the other way round;
+* mirrors the wrist F/T in the tool frame (x along the closing axis or push direction, z down):
+  ``(Fx, -Fy, Fz, -Tx, Ty, -Tz)`` (:data:`FT_MIRROR`). Where the dataset closes every grasp along
+  one fixed axis (:func:`vtdata.protocol.closing_axis`) and the mirror reverses that axis, the
+  mirrored grasp is the same grasp with the tool turned by pi, which negates Fx, Fy, Tx and Ty
+  again (:data:`FT_TURN`), and its angle stays the fixed axis. A single flip of a grasp episode is
+  made only when it maps the fixed axis onto itself (an axis at a multiple of pi/2); two flips, a
+  half turn of the scene, always are.
+
+Both rules were derived and are tested on mirrored scenes in the simulator (the polyomino
+mirrored, L becoming J, its pose mirrored and the mirrored action tried:
+``tests/test_mirror.py``). The tactile arrays cannot be mirrored faithfully: the taxels' cross-axis
+coupling is not mirror-symmetric, and a mirror across the closing axis's normal swaps the two
+fingers, of which the dataset records one. Episodes whose touch vector holds tactile readings
+(modalities ``tactile`` and ``ft+tactile``) are therefore never flipped.
 
 The :class:`EpisodeDataset` holds the part's images as float32 ``[n, 3, H, W]`` in ``[0, 1]``,
 disks, masks, labels and standardised touch in memory (numpy), computed once; an episode is a few
@@ -56,6 +73,7 @@ from torch.utils.data import Dataset as TorchDataset
 from vtdata import schema as S
 from vtdata.atomic import write_text_atomic
 from vtdata.errors import VtError
+from vtdata.protocol import closing_axis
 from vtdata.splits import canonical_json
 from vtdata.store import Dataset, affordance_labels, disk_masks, exploration_masks
 
@@ -73,6 +91,14 @@ STD_FLOOR = 1e-6
 POSITIVE_RGB = (0.0, 1.0, 0.0)  # support succeeded for the queried affordance
 NEGATIVE_RGB = (1.0, 0.0, 0.0)  # support failed for the queried affordance
 EPISODES_FORMAT = 1
+# The wrist F/T (Fx Fy Fz Tx Ty Tz, tool frame) of the mirrored scene, tool x mirrored with it.
+FT_MIRROR = np.array([1, -1, 1, -1, 1, -1], dtype=np.float32)
+# The same wrench read by the tool turned by pi about its z axis (x and y reversed).
+FT_TURN = np.array([-1, -1, 1, -1, -1, 1], dtype=np.float32)
+# One flip swaps the rotational affordances: index of each affordance in the mirrored scene.
+MIRRORED_AFFORDANCE = np.array(
+    [S.AFFORDANCES.index(a) for a in ("grasp", "push_translate", "push_ccw", "push_cw")]
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -233,6 +259,42 @@ def flip_angles(
     a = np.where(horizontal, np.pi - a, a)
     a = np.where(vertical, -a, a)
     return wrap_angle(a)
+
+
+def single_flips_keep_axis(axis: float | None) -> bool:
+    """Whether one horizontal or one vertical flip maps a fixed closing axis onto itself (the
+    axis lies at a multiple of pi/2); True without a fixed axis (angles are then flipped)."""
+    if axis is None:
+        return True
+    q = float(axis) / (np.pi / 2)
+    return abs(q - round(q)) < 1e-6
+
+
+def onto_axis(
+    angle: np.ndarray, grasp: bool | np.ndarray, axis: float | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Flipped grasp angles back onto the dataset's fixed closing ``axis`` (None: unchanged).
+
+    A flip that reverses the axis gives the same grasp with the tool turned by pi. Returns
+    (turned: bool ``[...]``, the grasps at that turn; angles float32 ``[...]``, grasps at
+    ``axis``)."""
+    angle = np.asarray(angle, dtype=np.float32)
+    grasp = np.broadcast_to(np.asarray(grasp, dtype=bool), angle.shape)
+    if axis is None:
+        return np.zeros(angle.shape, dtype=bool), angle
+    off = np.abs(wrap_angle(angle.astype(np.float64) - axis))  # 0 or pi for a kept axis
+    turned = grasp & (off > np.pi / 2)
+    return turned, np.where(grasp, wrap_angle(np.array(axis)), angle).astype(np.float32)
+
+
+def ft_flip_signs(odd: bool | np.ndarray, turned: bool | np.ndarray) -> np.ndarray:
+    """Per-component signs ``[..., 6]`` that take the recorded F/T to the flipped episode's:
+    :data:`FT_MIRROR` where the scene was mirrored (``odd``: one flip, not two), times
+    :data:`FT_TURN` where the grasp was turned back onto its fixed axis (:func:`onto_axis`)."""
+    odd = np.asarray(odd, dtype=bool)[..., None]
+    turned = np.asarray(turned, dtype=bool)[..., None]
+    one = np.ones(6, dtype=np.float32)
+    return np.where(odd, FT_MIRROR, one) * np.where(turned, FT_TURN, one)
 
 
 # --------------------------------------------------------------------------------------------
@@ -486,6 +548,9 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         )  # (n, H, W) uint8
         self._point = points
         self._angle = ds.angle[self.index].astype(np.float32)
+        self._grasp = ds.action[self.index] == S.ACTION_GRASP
+        self._axis = closing_axis(ds)
+        self._stats = stats
         self._labels = affordance_labels(ds.action[self.index], ds.outcome[self.index])  # (n, 4)
         self._touch = stats.standardize(touch_vectors(ds, self.index, modality))  # (n, D)
         self._onehot = np.eye(len(S.AFFORDANCES), dtype=np.float32)
@@ -557,6 +622,11 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             self._supports = _draw_supports(self.ds, self.index, self._query, self.k, rng)
         if self.augment:
             self._flips = rng.random((self._query.size, 2)) < 0.5
+            if "tactile" in self.modality:  # not mirrored faithfully (module docstring)
+                self._flips[:] = False
+            elif not single_flips_keep_axis(self._axis):
+                single = self._flips[:, 0] ^ self._flips[:, 1]
+                self._flips[single & self._grasp[self._query]] = False
         else:
             self._flips[:] = False
 
@@ -567,6 +637,10 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             "supports": self.index[self._supports[i]].tolist(),
             "affordance": S.AFFORDANCES[int(self._aff[i])],
         }
+
+    def flips(self, i: int) -> tuple[bool, bool]:
+        """Episode ``i``'s (horizontal, vertical) flips in the current epoch."""
+        return bool(self._flips[i, 0]), bool(self._flips[i, 1])
 
     def episode_list(self, meta: dict[str, Any] | None = None) -> EpisodeList:
         """The current epoch's episodes as an :class:`EpisodeList`."""
@@ -601,15 +675,24 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         points = flip_points(points, flip_h[:, None], flip_v[:, None], self.size)
         angles = np.concatenate([self._angle[q][:, None], self._angle[s]], axis=1)  # (B, 1+K)
         angles = flip_angles(angles, flip_h[:, None], flip_v[:, None])
+        grasp = np.concatenate([self._grasp[q][:, None], self._grasp[s]], axis=1)  # (B, 1+K)
+        turned, angles = onto_axis(angles, grasp, self._axis)
+        odd = flip_h ^ flip_v  # the scene is mirrored: cw <-> ccw, F/T mirrored
+        touch = self._touch[s]  # (B, K, D), a copy
+        if self.modality == "ft" and (odd.any() or turned.any()):
+            mean, std = self._stats.mean, self._stats.std
+            raw = touch * std + mean
+            raw *= ft_flip_signs(odd[:, None], turned[:, 1:])
+            touch = ((raw - mean) / std).astype(np.float32)
         return {
             "query_image": query_image,
             "query_point": np.ascontiguousarray(points[:, 0]),
             "query_angle": np.ascontiguousarray(angles[:, 0]),
-            "affordance": self._onehot[a],
+            "affordance": self._onehot[np.where(odd, MIRRORED_AFFORDANCE[a], a)],
             "label": self._labels[q, a].astype(np.float32),
             "support_image": support_image,
             "support_mask": support_mask,
-            "support_touch": self._touch[s],
+            "support_touch": touch,
             "support_label": support_label.astype(np.float32),
             "support_angle": np.ascontiguousarray(angles[:, 1:]),
         }
