@@ -49,6 +49,13 @@ def print_summary(summary: EvalSummary, console: Console) -> None:
     console.print(
         f"{len(summary.results)} results files in {summary.out_dir}"
         + (f" ({len(summary.skipped)} already finished, not recomputed)" if summary.skipped else "")
+        + (
+            f", and {len(summary.references)} of the reference rows (chance, centroid"
+            + (", oracle" if any("oracle" in p.name for p in summary.references) else "")
+            + ") on the same episodes"
+            if summary.references
+            else ""
+        )
     )
     if summary.missing:
         console.print(

@@ -8,14 +8,17 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from vtmodels.evaluate import score_to_file
+from vtmodels.evaluate import score_reference_to_file, score_to_file
+from vtmodels.reference import REFERENCES
 
 from .evaluate import parse_ints
 
 
 def score(
     run: Path = typer.Argument(
-        ..., help="Training run folder (model.safetensors + checkpoint.json)."
+        ...,
+        help="Training run folder (model.safetensors + checkpoint.json), or a reference scorer:"
+        " chance, centroid, or oracle (simulated data only).",
     ),
     data: Path = typer.Argument(..., help="The dataset file the run was trained on (.h5)."),
     splits: Path = typer.Option(..., "--splits", help="The split file the run was trained with."),
@@ -42,6 +45,19 @@ def score(
     ),
 ) -> None:
     """Score a run: AUROC per affordance and k from the map value at each query's point."""
+    if str(run) in REFERENCES and not run.exists():
+        path = score_reference_to_file(
+            str(run),
+            data,
+            splits,
+            fold=fold,
+            setting=setting,
+            ks=parse_ints(k, "--k"),
+            out_dir=output,
+            episode_seed=episode_seed,
+        )
+        Console(stderr=True).print(f"-> {path}")
+        return
     path = score_to_file(
         run,
         data,

@@ -216,9 +216,13 @@ def test_vt_eval_end_to_end_resume_and_determinism(
     with (out / "leaderboard.csv").open(newline="") as f:
         rows = list(csv.reader(f))
     assert rows[0][: len(DESIGN_COLUMNS)] == DESIGN_COLUMNS
-    # baseline: grasp x 2 settings; agn-t: 4 affordances x 2 settings; one k
-    assert len(rows) - 1 == 2 + 8
-    assert len(list(out.glob("*.result.json"))) == 2 * 2 * 5
+    # baseline: grasp x 2 settings; agn-t: 4 affordances x 2 settings; one k; and the three
+    # reference rows (chance, centroid, oracle) of every affordance and setting
+    models = [r[0] for r in rows[1:]]
+    assert len([m for m in models if m in ("baseline", "agn-t")]) == 2 + 8
+    assert sorted(set(models) - {"baseline", "agn-t"}) == ["centroid", "chance", "oracle"]
+    assert len(models) == 2 + 8 + 3 * 8
+    assert len(list(out.glob("*.result.json"))) == (2 + 3) * 2 * 5
     assert sorted(p.name for p in out.glob("roc_*.png")) == [
         "roc_sim-vtgp_seen.png",
         "roc_sim-vtgp_unseen.png",

@@ -50,6 +50,14 @@ _VT_PREPROCESSING = (
     " radius 5 px around its point unless the file stores a mask."
 )
 
+_MAP_ASSUMES = (
+    "An affordance map has one value per pixel and no angle, so it assumes that every action at a"
+    " pixel was aimed the same way: grasps closing along one axis of the image (the camera rides"
+    " on the hand and the arm moves without turning, paper III-B) and pushes along the inward"
+    " normal of the face they touch. Samples recorded at other angles make a label depend on"
+    " what the map cannot see; `/samples/angle` keeps what was recorded."
+)
+
 TEMPLATES: dict[str, CardTemplate] = {
     "sim": CardTemplate(
         pretty_name="vt simulated visuo-tactile affordances",
@@ -335,6 +343,8 @@ def build_card(ds_path: str | os.PathLike[str], template: str | None = None) -> 
         ),
         "",
         "Sensors: " + ", ".join(f"{k} {v}" for k, v in summary.sensors.items()) + ".",
+        "",
+        f"Actions: {summary.angles}. " + _MAP_ASSUMES,
         "",
         "Fields (units and frames):",
         "",

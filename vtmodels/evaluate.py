@@ -85,6 +85,7 @@ from vtdata.store import Dataset, file_sha256, load_dataset
 from vtmodels.checkpoint import load_checkpoint
 from vtmodels.leaderboard import rows_from_results, write_csv
 from vtmodels.predict import predict_scores
+from vtmodels.reference import REFERENCES, references_for, score_reference
 from vtmodels.registry import model_entry
 from vtmodels.results import (
     RESULTS_FORMAT,
@@ -561,6 +562,7 @@ class EvalSummary:
     results: list[Path]
     missing: list[str]
     skipped: list[str] = field(default_factory=list)
+    references: list[Path] = field(default_factory=list)  # the reference rows' results files
     leaderboard: Any = None  # pandas.DataFrame of the vt rows
     leaderboard_csv: Path | None = None
     plots: list[Path] = field(default_factory=list)
@@ -605,11 +607,12 @@ def _prepare(
     episodes_sha: dict[tuple[str, int], str] = {}
     pairs = [(s, f) for s in cfg.settings for f in range(cfg.n_folds)]
     for i, (s, f) in enumerate(pairs):
-        by_k = {
-            k: eval_episodes(ds, splits, s, f, k, seed=cfg.episode_seed, out_dir=out_dir).sha256
+        lists = {
+            k: eval_episodes(ds, splits, s, f, k, seed=cfg.episode_seed, out_dir=out_dir)
             for k in cfg.ks
         }
-        episodes_sha[(s, f)] = combined_episodes_sha256(by_k)
+        episodes_sha[(s, f)] = combined_episodes_sha256({k: e.sha256 for k, e in lists.items()})
+        _write_references(ds, splits, s, f, lists, out_dir, episodes_sha[(s, f)])
         if progress is not None:
             progress(i + 1, len(pairs))
     tasks = [
@@ -627,6 +630,32 @@ def _prepare(
         for m in cfg.models
     ]
     return ds, splits, splits_path, tasks, episodes_sha
+
+
+def _write_references(
+    ds: Dataset,
+    splits: Splits,
+    setting: str,
+    fold: int,
+    lists: dict[int, EpisodeList],
+    out_dir: Path,
+    episodes_sha: str,
+) -> None:
+    """The reference rows (:mod:`vtmodels.reference`) of one (setting, fold), on its episodes;
+    a file already there for the same split and episodes is kept."""
+    for name in references_for(ds):
+        path = out_dir / result_file_name(name, setting, fold)
+        if path.exists():
+            try:
+                old = load_result(path)
+            except VtError:
+                old = {}
+            if (old.get("split_sha256"), old.get("episodes_sha256")) == (
+                splits.sha256,
+                episodes_sha,
+            ):
+                continue
+        write_result(score_reference(name, ds, splits, fold, setting, lists), path)
 
 
 def _write_plan(
@@ -730,7 +759,14 @@ def collect(out_dir: str | os.PathLike[str]) -> EvalSummary:
     missing = [name for name in expected if not (out / name).exists()]
     if not present:
         raise VtResultsError(f"{out}: none of the {len(expected)} planned results files exist yet")
-    results = [load_result(p) for p in present]
+    references = [  # the reference rows, on the same episodes
+        out / name
+        for s in cfg["settings"]
+        for f in range(int(cfg["n_folds"]))
+        for name in (result_file_name(r, s, f) for r in REFERENCES)
+        if (out / name).exists()
+    ]
+    results = [load_result(p) for p in [*present, *references]]
     df = rows_from_results(results)
     csv_path = out / LEADERBOARD_FILE
     write_csv(df, csv_path)
@@ -744,6 +780,7 @@ def collect(out_dir: str | os.PathLike[str]) -> EvalSummary:
     return EvalSummary(
         out_dir=out,
         results=present,
+        references=references,
         missing=missing,
         leaderboard=df,
         leaderboard_csv=csv_path,
@@ -894,6 +931,30 @@ def score_to_file(
         run_info=info,
     )
     return write_result(result, Path(out_dir) / result_file_name(result["model"], setting, fold))
+
+
+def score_reference_to_file(
+    name: str,
+    data_path: str | os.PathLike[str],
+    splits_path: str | os.PathLike[str],
+    *,
+    fold: int,
+    setting: str,
+    ks: Sequence[int],
+    out_dir: str | os.PathLike[str],
+    episode_seed: int = 0,
+) -> Path:
+    """A reference row (:mod:`vtmodels.reference`) on the fold's fixed episodes, written as
+    ``out_dir/<name>_<setting>_fold<F>.result.json`` like a model's."""
+    ds = load_dataset(data_path)
+    splits = load_splits(splits_path, ds, dataset_sha256=file_sha256(data_path))
+    out = Path(out_dir)
+    lists = {
+        int(k): eval_episodes(ds, splits, setting, fold, int(k), seed=episode_seed, out_dir=out)
+        for k in ks
+    }
+    result = score_reference(name, ds, splits, fold, setting, lists)
+    return write_result(result, out / result_file_name(name, setting, fold))
 
 
 QUICKSTART_PROFILE = "sim-vtgp"

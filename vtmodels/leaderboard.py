@@ -71,7 +71,16 @@ PAPER = (
     "Liang, Fang et al., Visuo-Tactile Manipulation Planning Using Reinforcement Learning"
     " with Affordance Representation, section IV-B"
 )
-MODEL_ORDER = ("baseline", "agn", "agn-t", "agn-tactile", "agn-vision")
+MODEL_ORDER = (
+    "baseline",
+    "agn",
+    "agn-t",
+    "agn-tactile",
+    "agn-vision",
+    "chance",
+    "centroid",
+    "oracle",
+)
 SETTING_ORDER = ("seen", "unseen")
 
 # Paper Tables I-III (and one figure quoted in the text of IV-B): (dataset, model, setting,

@@ -1,0 +1,189 @@
+"""Reference scorers: the floor and the ceiling beside every AUROC table (DESIGN section 6).
+
+They score the same fixed evaluation episodes as the models, and write the same results files,
+so the leaderboard shows them as rows of their own:
+
+* ``chance``: a constant score (AUROC 0.5 by definition: every episode ties).
+* ``centroid``: a vision prior from the query image alone. The object is segmented from the
+  table (:func:`object_centroid`) and its centroid ``c`` found; with ``p`` the query's point and
+  ``d = (cos a, sin a)`` its push direction,
+
+      grasp           -|p - c|
+      push_cw         tau = (p - c)_x d_y - (p - c)_y d_x   (the push's moment about c; positive
+                      turns +x towards +y, clockwise in the image)
+      push_ccw        -tau
+      push_translate  -|tau|
+
+  It knows where the object is but not where its mass is: what a model gains over it comes from
+  the explorations.
+* ``oracle`` (simulated data only): the simulator's success probability at the query's point for
+  the query's true configuration and pose, averaged over the trial noise
+  (:func:`vtdata.sim.oracle.success_probability`): the best any model can do.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from vtdata import __version__
+from vtdata import schema as S
+from vtdata.episodes import EpisodeList
+from vtdata.errors import VtError
+from vtdata.sim.oracle import success_probability
+from vtdata.sim.simulator import Simulator
+from vtdata.splits import Splits
+from vtdata.store import Dataset, affordance_labels
+from vtmodels.results import (
+    RESULTS_FORMAT,
+    combined_episodes_sha256,
+    episode_records,
+    git_commit,
+    metrics_from_episodes,
+    utc_now,
+)
+
+REFERENCES = ("chance", "centroid", "oracle")
+REFERENCE_BUDGET = "reference"
+# A pixel is the object's when its colour leaves the table's by more than this (8-bit counts)
+# across the table colour's direction, or is this much brighter than the table; a shadow only
+# darkens the table and passes neither test.
+CHROMA_THRESHOLD = 30.0
+BRIGHTER_RATIO = 1.12
+
+
+def object_mask(image: np.ndarray) -> np.ndarray:
+    """The object's pixels in an RGB image uint8 [H, W, 3], bool [H, W]: the largest connected
+    region that differs from the table colour (the median of the image border)."""
+    img = np.asarray(image, dtype=np.float64)
+    border = np.concatenate([img[0], img[-1], img[:, 0], img[:, -1]])
+    table = np.median(border, axis=0)
+    unit = table / max(np.linalg.norm(table), 1e-9)
+    along = img @ unit  # brightness along the table colour
+    chroma = np.linalg.norm(img - along[..., None] * unit, axis=-1)
+    ratio = along / max(float(np.linalg.norm(table)), 1e-9)
+    mask = (chroma > CHROMA_THRESHOLD) | (ratio > BRIGHTER_RATIO)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return mask
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return np.asarray(labels == largest)
+
+
+def object_centroid(image: np.ndarray) -> np.ndarray:
+    """Centroid (x = column, y = row) px of :func:`object_mask`, float64 [2]; the image centre
+    when nothing stands out from the table."""
+    mask = object_mask(image)
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
+        h, w = mask.shape
+        return np.array([(w - 1) / 2, (h - 1) / 2])
+    return np.array([cols.mean(), rows.mean()])
+
+
+def centroid_scores(
+    point: np.ndarray, angle: np.ndarray, centroid: np.ndarray, affordance: Sequence[str]
+) -> np.ndarray:
+    """The ``centroid`` rule (module docstring) for points [n, 2], angles [n], centroids [n, 2]."""
+    rel = np.asarray(point, np.float64) - np.asarray(centroid, np.float64)
+    dx, dy = np.cos(angle), np.sin(angle)
+    tau = rel[:, 0] * dy - rel[:, 1] * dx
+    rules = {
+        "grasp": -np.hypot(rel[:, 0], rel[:, 1]),
+        "push_cw": tau,
+        "push_ccw": -tau,
+        "push_translate": -np.abs(tau),
+    }
+    return np.array([rules[a][i] for i, a in enumerate(affordance)])
+
+
+def reference_scores(
+    name: str, ds: Dataset, queries: np.ndarray, affordance: Sequence[str], *, seed: int = 0
+) -> np.ndarray:
+    """Scores of reference ``name`` for query samples [n] asked for ``affordance`` [n]."""
+    queries = np.asarray(queries, dtype=np.int64)
+    if name == "chance":
+        return np.full(queries.size, 0.5)
+    if name == "centroid":
+        unique, inverse = np.unique(queries, return_inverse=True)
+        centres = np.stack([object_centroid(ds.image[q]) for q in unique]).reshape(-1, 2)
+        return centroid_scores(
+            ds.point[queries], ds.angle[queries].astype(np.float64), centres[inverse], affordance
+        )
+    if name == "oracle":
+        sim = Simulator.from_dataset(ds)
+        unique, inverse = np.unique(queries, return_inverse=True)
+        prob = success_probability(sim, ds, unique, seed=seed)[inverse]
+        cols = np.array([S.AFFORDANCES.index(a) for a in affordance], dtype=np.int64)
+        return prob[np.arange(queries.size), cols]
+    raise VtError(f"unknown reference scorer {name!r}: expected one of {', '.join(REFERENCES)}")
+
+
+def references_for(ds: Dataset) -> tuple[str, ...]:
+    """The reference scorers a dataset supports: ``oracle`` on simulated data only."""
+    return REFERENCES if ds.source == "sim" else tuple(r for r in REFERENCES if r != "oracle")
+
+
+def score_reference(
+    name: str,
+    ds: Dataset,
+    splits: Splits,
+    fold: int,
+    setting: str,
+    episodes: dict[int, EpisodeList],
+    *,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """The results dict (:mod:`vtmodels.results`) of reference ``name`` on the fixed episode
+    lists ``episodes`` (by k) of (setting, fold)."""
+    if name not in references_for(ds):
+        raise VtError(
+            f"reference {name!r} needs a simulated dataset; {ds.name!r} is source {ds.source!r}"
+        )
+    t0 = time.perf_counter()
+    labels_all = affordance_labels(ds.action, ds.outcome)
+    records: list[dict[str, Any]] = []
+    lists = []
+    for k in sorted(episodes):
+        eps = episodes[k].episodes
+        queries = np.array([e["query"] for e in eps], dtype=np.int64)
+        affordance = [str(e["affordance"]) for e in eps]
+        scores = reference_scores(name, ds, queries, affordance, seed=seed)
+        cols = np.array([S.AFFORDANCES.index(a) for a in affordance], dtype=np.int64)
+        labels = labels_all[queries, cols].astype(np.int64)
+        records += episode_records(affordance, [k] * len(eps), scores, labels, queries)
+        lists.append({"k": k, "sha256": episodes[k].sha256, "n": len(eps), "file": None})
+    return {
+        "vt_results": RESULTS_FORMAT,
+        "model": name,
+        "dataset": ds.name,
+        "dataset_sha256": splits.dataset_sha256,
+        "split_sha256": splits.sha256,
+        "setting": setting,
+        "fold": int(fold),
+        "n_folds": splits.n_folds,
+        "episodes_sha256": combined_episodes_sha256({k: episodes[k].sha256 for k in episodes}),
+        "episodes": lists,
+        "affordances": sorted({r["affordance"] for r in records}, key=S.AFFORDANCES.index),
+        "per_episode": records,
+        "metrics": metrics_from_episodes(records),
+        "train_s": 0.0,
+        "eval_s": time.perf_counter() - t0,
+        "checkpoint": {"reference": name},
+        "budget": REFERENCE_BUDGET,
+        "epochs": 0,
+        "steps": 0,
+        "seed": int(seed),
+        "precision": "fp64",
+        "device": "cpu",
+        "torch_version": torch.__version__,
+        "vt_version": __version__,
+        "git_commit": git_commit(),
+        "config_sha256": "",
+        "timestamp_utc": utc_now(),
+    }
