@@ -280,7 +280,15 @@ def eval_policy_cmd(
     rl_explorations: str = typer.Option(
         "1,2", "--rl-explorations", help="Explorations at which RL frameworks run (paper: 1,2)."
     ),
-    poses: int = typer.Option(10, "--poses", help="Poses per test configuration."),
+    poses: int = typer.Option(
+        10, "--poses", help="Poses per test configuration (at least; see --min-episodes)."
+    ),
+    min_episodes: int = typer.Option(
+        300,
+        "--min-episodes",
+        help="Attempts per (framework, affordance, explorations) cell: --poses is raised to reach"
+        " it, so that the 95 % Wilson intervals are a few points wide.",
+    ),
     budget: int = typer.Option(5, "--budget", help="RL attempts for success_within_budget."),
     affordances: str = typer.Option(
         "grasp,push_translate", "--affordances", help="Affordances to evaluate."
@@ -302,6 +310,7 @@ def eval_policy_cmd(
         explorations=_ints(explorations, "--explorations"),
         rl_explorations=_ints(rl_explorations, "--rl-explorations"),
         n_poses=poses,
+        min_episodes=min_episodes,
         budget=budget,
         affordances=_names(affordances) or (),
         seed=seed,
@@ -320,13 +329,14 @@ def eval_policy_cmd(
     paper = {(f, a, e): v for f, a, e, v in REPORTED_TABLE_IV}
     t = Table(
         title=f"success rate, % ({len(results['test_configs'])} test configurations x "
-        f"{poses} poses)"
+        f"{results['n_poses']} poses)"
     )
     for c in (
         "affordance",
         "e",
         "framework",
         "success %",
+        "95 % Wilson",
         "sd over configs",
         "within budget %",
         "paper %",
@@ -347,6 +357,7 @@ def eval_policy_cmd(
             str(m["explorations"]),
             m["framework"],
             f"{100 * m['value']:.1f}",
+            f"{_pct(m['ci_low'])} - {_pct(m['ci_high'])}",
             _pct(m["std"]),
             "-" if w is None else f"{100 * w:.1f}",
             "-" if key not in paper else f"{paper[key]:.2f}",

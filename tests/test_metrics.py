@@ -186,3 +186,21 @@ def test_combined_episode_sha() -> None:
     two = combined_episodes_sha256({5: "b" * 64, 4: "a" * 64})
     assert two == combined_episodes_sha256({4: "a" * 64, 5: "b" * 64})
     assert two != combined_episodes_sha256({4: "b" * 64, 5: "a" * 64})
+
+
+@pytest.mark.parametrize(("k", "n"), [(0, 10), (3, 10), (10, 10), (18, 30), (133, 300), (1, 1)])
+def test_wilson_interval_matches_scipy(k: int, n: int) -> None:
+    from scipy.stats import binomtest
+
+    from vtmodels.metrics import wilson_interval
+
+    ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
+    assert wilson_interval(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
+
+
+def test_wilson_interval_by_hand() -> None:
+    from vtmodels.metrics import wilson_interval
+
+    # p = 0.6, n = 30, z = 1.95996: centre 0.58865, half-width 0.16545
+    low, high = wilson_interval(18, 30)
+    assert (round(low, 4), round(high, 4)) == (0.4232, 0.7541)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.stats import binomtest
 from typer.testing import CliRunner
 
 from tests.test_transitions import FakeSimulator
@@ -110,6 +111,8 @@ def test_leaderboard_rows_have_the_leaderboard_columns_and_table_iv() -> None:
                 "std": 0.1,
                 "ddof": 1,
                 "n": 30,
+                "ci_low": 0.4232,
+                "ci_high": 0.7541,
             }
         ],
         "eval_s": {"agn-t+rl/grasp/2": 3.0},
@@ -118,7 +121,8 @@ def test_leaderboard_rows_have_the_leaderboard_columns_and_table_iv() -> None:
     assert list(df.columns[: len(COLUMNS)]) == list(COLUMNS)
     ours = df[df["source"] == "vt"].iloc[0]
     assert ours["model"] == "agn-t+rl" and ours["k"] == 2 and ours["mean"] == 0.6
-    assert ours["fold_0"] == 0.6 and ours["display"] == "60.0 % ± 10.0"
+    assert ours["fold_0"] == 0.6 and ours["display"] == "60.0 % [42.3, 75.4]"
+    assert (ours["ci_low"], ours["ci_high"]) == (0.4232, 0.7541)
     paper = df[(df["source"] == "paper") & (df["model"] == "agn-t+rl") & (df["k"] == 2)]
     assert set(paper["mean"].round(4)) == {0.8308, 0.8854}  # Table IV: grasp, push
 
@@ -229,6 +233,8 @@ def test_eval_policy_end_to_end(tmp_path: Path) -> None:
             "1,2",
             "--poses",
             "2",
+            "--min-episodes",
+            "0",
             "--budget",
             "2",
             "--affordances",
@@ -260,6 +266,9 @@ def test_eval_policy_end_to_end(tmp_path: Path) -> None:
         ]
         col = "success" if m["metric"] == "success_rate" else "success_within_budget"
         assert m["value"] == pytest.approx(g[col].mean())
+        # the 95 % Wilson interval, as scipy computes it
+        ci = binomtest(int(g[col].sum()), len(g)).proportion_ci(0.95, method="wilson")
+        assert (m["ci_low"], m["ci_high"]) == pytest.approx((ci.low, ci.high), abs=1e-9)
     csv = pd.read_csv(out / "policy_leaderboard.csv")
     assert (csv[csv["source"] == "vt"]["metric"] == "success_rate").all()
     assert "success rate" in r.output

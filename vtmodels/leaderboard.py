@@ -63,7 +63,16 @@ COLUMNS = (
     "eval_s",
     "timestamp_utc",
 )
-EXTRA_COLUMNS = ("n_folds_split", "budget", "precision", "n_episodes", "reference")
+# ci_low / ci_high: the 95 % Wilson interval of a success rate (policy rows; empty for AUROC).
+EXTRA_COLUMNS = (
+    "n_folds_split",
+    "budget",
+    "precision",
+    "n_episodes",
+    "ci_low",
+    "ci_high",
+    "reference",
+)
 
 SOURCE_VT = "vt"
 SOURCE_PAPER = "paper"

@@ -112,3 +112,26 @@ def roc_points(
         return None
     fpr, tpr, _ = roc_curve(y, s)
     return fpr, tpr
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a success rate (Wilson 1927), ``(low, high)`` in [0, 1]:
+
+        centre = (p + z^2 / 2n) / (1 + z^2 / n),
+        half   = z / (1 + z^2 / n) * sqrt(p (1 - p) / n + z^2 / 4n^2),
+
+    with ``p = successes / n`` and ``z`` the two-sided normal quantile of ``confidence``
+    (1.960 for 95 %). Unlike the normal approximation it stays inside [0, 1] and is not empty at
+    0 or n successes. NaN for ``n = 0``."""
+    if n <= 0:
+        return math.nan, math.nan
+    if not 0 <= successes <= n:
+        raise ValueError(f"successes = {successes} is outside 0..{n}")
+    from statistics import NormalDist
+
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)

@@ -10,15 +10,18 @@ were trained on), ``n_poses`` poses and every number of explorations ``e``:
    explorations and trial noise);
 2. the framework makes **one attempt**: the argmax of its map over the object's pixels (as the
    location map sees them) after the ``e`` explorations, or the DQN's first move from the last
-   exploration, tried with the last exploration's angle;
+   exploration, tried with the explorer's angle there (the fixed closing axis; a push along the
+   inward normal of the nearest face);
 3. ``success_rate`` is the share of those attempts that succeed for the affordance (``grasp``:
    stable; ``push_translate``: translation).
 
 So all six frameworks use ``e`` explorations and one attempt. For the RL frameworks the DQN is
 also allowed to go on for the rest of its budget: ``success_within_budget`` is the share of
 episodes that succeed within ``budget`` attempts, reported beside (not instead of) the rate.
-Standard deviation is over the test configurations' rates (ddof 1), each with ``n_poses``
-attempts. The simulator scores every location exactly (no nearest-logged-location fallback).
+Every rate comes with its 95 % Wilson interval over the attempts (``ci_low``, ``ci_high``), and
+each cell holds at least ``min_episodes`` attempts (``n_poses`` is raised to reach it); the
+standard deviation is over the test configurations' rates (ddof 1). The simulator scores every
+location exactly (no nearest-logged-location fallback).
 """
 
 from __future__ import annotations
@@ -46,12 +49,14 @@ from vtmodels.explore_env import (
     ModelAffordanceMap,
     map_argmax,
 )
+from vtmodels.metrics import wilson_interval
 
 log = logging.getLogger(__name__)
 
 POLICY_RESULTS_FORMAT = 1
 METRIC_SUCCESS = "success_rate"
 METRIC_WITHIN_BUDGET = "success_within_budget"
+CI_NAME = "wilson 95 %"
 PAPER_TABLE_IV = (
     "Liang, Fang et al., Visuo-Tactile Manipulation Planning Using Reinforcement Learning"
     " with Affordance Representation, section IV-C, Table IV"
@@ -107,11 +112,13 @@ REPORTED_TABLE_IV: tuple[tuple[str, str, int, float], ...] = (
 class PolicyEvalConfig:
     """``explorations``: the e values; ``rl_explorations``: the e values at which RL frameworks
     are evaluated (the paper's Table IV has RL at 1 and 2 only); ``n_poses`` per test
-    configuration; ``budget``: attempts for ``success_within_budget``."""
+    configuration, raised so that every (framework, affordance, explorations) cell holds at least
+    ``min_episodes`` attempts; ``budget``: attempts for ``success_within_budget``."""
 
     explorations: tuple[int, ...] = (1, 2, 5)
     rl_explorations: tuple[int, ...] = (1, 2)
     n_poses: int = 10
+    min_episodes: int = 300
     budget: int = 5
     affordances: tuple[str, ...] = ENV_AFFORDANCES
     seed: int = 0
@@ -336,9 +343,10 @@ def evaluate_policies(
             for e in sorted(set(es) & set(cfg.explorations)) if fw.name in RL else es:
                 jobs.append((fw, aff, int(e)))
     # The same poses and seeds for every framework, affordance and e.
+    n_poses = max(cfg.n_poses, math.ceil(cfg.min_episodes / len(test_configs)))
     starts = {
         (aff, e): episode_starts(
-            list(test_configs), lambda rng: sim.sample_pose(rng), [aff], cfg.n_poses, [e], cfg.seed
+            list(test_configs), lambda rng: sim.sample_pose(rng), [aff], n_poses, [e], cfg.seed
         )
         for aff in possible
         for e in cfg.explorations
@@ -357,7 +365,7 @@ def evaluate_policies(
                     "affordance": aff,
                     "explorations": e,
                     "config": start.config_name,
-                    "pose": j % cfg.n_poses,
+                    "pose": j % n_poses,
                     "success": bool(ok),
                     "success_within_budget": bool(within),
                     "attempts": used,
@@ -370,6 +378,7 @@ def evaluate_policies(
     return {
         "vt_policy_results": POLICY_RESULTS_FORMAT,
         "config": cfg.to_dict(),
+        "n_poses": n_poses,
         "test_configs": list(test_configs),
         "frameworks": {fw.name: fw.provenance for fw in frameworks},
         "per_episode": per_episode,
@@ -403,6 +412,8 @@ def success_metrics(
                 per_config.setdefault(r["config"], []).append(float(r[key]))
             rates = [float(np.mean(v)) for v in per_config.values()]
             std = float(np.std(rates, ddof=1)) if len(rates) > 1 else math.nan
+            successes = int(sum(bool(r[key]) for r in rs))
+            low, high = wilson_interval(successes, len(rs))
             rows.append(
                 {
                     "framework": fw,
@@ -413,6 +424,10 @@ def success_metrics(
                     "std": std,
                     "ddof": 1,
                     "n": len(rs),
+                    "successes": successes,
+                    "ci_low": low,
+                    "ci_high": high,
+                    "ci": CI_NAME,
                     "per_config": {c: float(np.mean(v)) for c, v in per_config.items()},
                 }
             )
@@ -450,8 +465,9 @@ def leaderboard_rows(results: Mapping[str, Any], include_reported: bool = False)
             std=m["std"],
             ddof=m["ddof"],
             n_folds=1,
-            display=f"{100 * m['value']:.1f} %"
-            + (f" ± {100 * m['std']:.1f}" if math.isfinite(m["std"]) else ""),
+            display=f"{100 * m['value']:.1f} % [{100 * m['ci_low']:.1f}, {100 * m['ci_high']:.1f}]",
+            ci_low=m["ci_low"],
+            ci_high=m["ci_high"],
             seed=results["config"]["seed"],
             dataset_sha256=info.get("dataset_sha256"),
             split_sha256=info.get("split_sha256"),
