@@ -87,16 +87,25 @@ def train_location_cmd(
     import json
 
     meta = json.loads((run / "checkpoint.json").read_text())
-    t = Table(title="location map accuracy (pixels)")
-    for col in ("part", "objects", "accuracy", "object/background", "region on object"):
+    t = Table(title="location map (pixels; all-background scores in brackets)")
+    for col in (
+        "part",
+        "objects",
+        "accuracy",
+        "object/background",
+        "region on object",
+        "mean IoU",
+    ):
         t.add_column(col, justify="left" if col in ("part", "objects") else "right")
     for part, m in meta["metrics"].items():
+        bg = m.get("all_background", {})
         t.add_row(
             part,
             ", ".join(m["per_object"]),
-            f"{m['accuracy']:.3f}",
+            f"{m['accuracy']:.3f} [{bg.get('accuracy', math.nan):.3f}]",
             f"{m['foreground_accuracy']:.3f}",
-            f"{m['object_accuracy']:.3f}",
+            f"{m['object_accuracy']:.3f} [0]",
+            f"{m.get('mean_iou', math.nan):.3f} [{bg.get('mean_iou', math.nan):.3f}]",
         )
     con = Console()
     con.print(t)

@@ -128,6 +128,7 @@ def test_training_learns_regions_and_reports_held_out_objects(tmp_path: Path) ->
     # object pixels; chance among the two object regions (end, straight) is 0.5.
     assert seen["object_accuracy"] > 0.6, seen
     assert seen["per_region_recall"]["background"] > 0.85, seen
+    assert seen["mean_iou"] > seen["all_background"]["mean_iou"] + 0.1, seen
     assert set(unseen["per_object"]) == {"short"}
     assert 0.0 <= unseen["accuracy"] <= 1.0
     # The run folder loads back with the same weights.
@@ -144,3 +145,23 @@ def test_bad_inputs(tmp_path: Path) -> None:
         train_location(FakeSimulator(), tmp_path / "x", LocationTrainConfig(test_objects=("bar",)))
     with pytest.raises(VtError, match="not a location-classifier run"):
         load_location(tmp_path)
+
+
+def test_region_iou_and_mean_iou_by_hand() -> None:
+    from vtmodels.location import mean_iou, region_iou
+
+    # truth rows, predicted columns; regions background, end, straight (others absent)
+    conf = np.zeros((6, 6), dtype=np.int64)
+    conf[0, 0], conf[0, 1] = 80, 4  # background: 80 right, 4 called end
+    conf[1, 1], conf[1, 2] = 6, 2  # end: 6 right, 2 called straight
+    conf[2, 2], conf[2, 0] = 5, 3  # straight: 5 right, 3 missed as background
+    iou = region_iou(conf)
+    assert iou["background"] == pytest.approx(80 / (83 + 84 - 80))
+    assert iou["end"] == pytest.approx(6 / (10 + 8 - 6))
+    assert iou["straight"] == pytest.approx(5 / (7 + 8 - 5))
+    assert iou["corner"] is None
+    assert mean_iou(conf) == pytest.approx(np.mean([80 / 87, 6 / 12, 5 / 10]))
+    # every pixel called background: the background's IoU shared among the regions present
+    bg = np.zeros_like(conf)
+    bg[:, 0] = conf.sum(axis=1)
+    assert mean_iou(bg) == pytest.approx((84 / 100) / 3)

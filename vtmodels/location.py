@@ -358,6 +358,21 @@ def _labels_of(samples: LocationSamples, rows: np.ndarray) -> np.ndarray:
     )
 
 
+def region_iou(confusion: np.ndarray) -> dict[str, float | None]:
+    """Intersection over union of every region from a confusion matrix ``[truth, predicted]``:
+    ``TP / (TP + FP + FN)``; None for a region neither true nor predicted anywhere."""
+    conf = np.asarray(confusion, dtype=np.float64)
+    tp = np.diag(conf)
+    union = conf.sum(axis=0) + conf.sum(axis=1) - tp
+    return {REGIONS[i]: (float(tp[i] / union[i]) if union[i] else None) for i in range(len(tp))}
+
+
+def mean_iou(confusion: np.ndarray) -> float:
+    """Mean of :func:`region_iou` over the regions that occur (in truth or prediction)."""
+    values = [v for v in region_iou(confusion).values() if v is not None]
+    return float(np.mean(values)) if values else float("nan")
+
+
 def evaluate_location(
     model: LocationClassifier,
     sim: RenderingSimulator,
@@ -369,7 +384,10 @@ def evaluate_location(
     """Accuracy of the location map against the true region map, over every pixel of
     ``n_poses`` fresh renders per object: ``accuracy`` (all pixels), ``object_accuracy``
     (region label right on object pixels), ``foreground_accuracy`` (object vs background
-    right), ``per_region`` recall, and the same per object."""
+    right), ``mean_iou`` (:func:`mean_iou` over the regions), ``per_region`` recall and IoU, the
+    same per object, and ``all_background``: what a map that labels every pixel background
+    scores on the same renders (``accuracy`` near 0.9, ``object_accuracy`` 0, ``mean_iou`` the
+    background's IoU over the number of regions present), the floor a useful map must clear."""
     labeler = RegionLabeler(sim)
     per_object = {}
     tot = np.zeros(4)
@@ -401,10 +419,19 @@ def evaluate_location(
         REGIONS[i]: (float(conf[i, i] / conf[i].sum()) if conf[i].sum() else None)
         for i in range(N_REGIONS)
     }
+    background = np.zeros_like(conf)
+    background[:, 0] = conf.sum(axis=1)  # the same truth, every pixel predicted background
     return {
         "accuracy": tot[0] / n_px,
         "foreground_accuracy": tot[1] / n_px,
         "object_accuracy": tot[2] / max(tot[3], 1),
+        "mean_iou": mean_iou(conf),
+        "per_region_iou": region_iou(conf),
+        "all_background": {
+            "accuracy": float(conf[0].sum() / max(conf.sum(), 1)),
+            "object_accuracy": 0.0,
+            "mean_iou": mean_iou(background),
+        },
         "per_region_recall": recall,
         "per_object": per_object,
         "n_poses": n_poses,
