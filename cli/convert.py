@@ -4,17 +4,18 @@ validated vt dataset file."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 
-from vtdata.convert.report import ConvertReport
-from vtdata.convert.ros2 import LogLayout, convert_mcap
-from vtdata.convert.ros2_layout import HISTORY_S, PRE_CONTACT_S, TOLERANCE_S
-from vtdata.convert.ycbusr import YcbusrLayout, convert_ycbusr
+from vtdata.convert.ros2_layout import HISTORY_S, PRE_CONTACT_S, TOLERANCE_S, LogLayout
 from vtdata.schema import IMAGE_SIZE
 
 from .progress import progress_bar
+
+if TYPE_CHECKING:
+    from vtdata.convert.report import ConvertReport
 
 _SHOWN_SKIPS = 10
 
@@ -72,6 +73,8 @@ def ycbusr(
     image's pixels, u = column), success (1/0), fx fy fz [N], tx ty tz [N·m], optional angle
     [rad]. Images are resized to 88x88 with area interpolation and points scaled with them;
     the file records every input's sha256."""
+    from vtdata.convert.ycbusr import YcbusrLayout, convert_ycbusr
+
     layout = YcbusrLayout.from_toml(columns) if columns is not None else None
     with progress_bar("ycbusr", "rows") as progress:
         report = convert_ycbusr(
@@ -142,6 +145,8 @@ def mcap(
     t_contact, t_mid and t_end minus the pre-contact mean, divided by counts per newton; the
     image is the last camera frame before contact. Streams through the log (memory does not
     grow with its length); the file records every input's sha256."""
+    from vtdata.convert.ros2 import convert_mcap
+
     layout = LogLayout.from_toml(topics) if topics is not None else None
     with progress_bar("mcap", "messages") as progress:
         report = convert_mcap(

@@ -14,24 +14,10 @@ from vtmodels.evaluate import BUDGETS, EvalConfig, EvalSummary, collect, emit_jo
 from vtmodels.leaderboard import paper_dataset, reported_rows
 
 from .leaderboard import print_leaderboard
+from .options import parse_ints, parse_names
 from .progress import progress_bar
 
 _BUDGET_HELP = "; ".join(f"{b.name}: {b.description}" for b in BUDGETS.values())
-
-
-def parse_ints(text: str, option: str) -> tuple[int, ...]:
-    """``"4,5"`` -> ``(4, 5)``; anything else is a one-line error naming the option."""
-    try:
-        values = tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise VtError(f"{option} {text!r}: expected integers separated by commas") from None
-    if not values:
-        raise VtError(f"{option} is empty: expected integers separated by commas")
-    return values
-
-
-def parse_names(text: str) -> tuple[str, ...]:
-    return tuple(x.strip() for x in text.split(",") if x.strip())
 
 
 def print_summary(summary: EvalSummary, console: Console) -> None:

@@ -8,8 +8,6 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from vtdata.summary import summarize
-
 
 def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.2f} %"
@@ -20,6 +18,8 @@ def info(
 ) -> None:
     """Summarise and validate a dataset: counts per object, configuration, action and outcome,
     success rates, which sensors are present, the file's sha256."""
+    from vtdata.summary import summarize
+
     s = summarize(dataset)
     con = Console()
     con.print(f"[bold]{s.path}[/bold]  name={s.name}  source={s.source}")

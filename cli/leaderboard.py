@@ -4,20 +4,24 @@ setting, affordance, k, metric), optionally beside the paper's Tables I-III."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import typer
 from rich.console import Console
 from rich.table import Table
 
 from vtdata.errors import VtError
-from vtmodels.leaderboard import export, show_frame, side_by_side, to_markdown, write_csv
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 _TEXT_COLUMNS = ("model", "dataset", "source", "setting", "affordance")
 
 
 def rich_table(df: pd.DataFrame, title: str = "") -> Table:
     """``df`` as a rich table; numbers right-aligned, paper rows dimmed."""
+    import pandas as pd
+
     view = df.map(lambda v: "" if pd.isna(v) else str(v))
     table = Table(title=title or None)
     for col in view.columns:
@@ -33,6 +37,8 @@ def print_leaderboard(
     df: pd.DataFrame, console: Console, markdown: bool = False, compare: bool = False
 ) -> None:
     """Print the leaderboard view (``compare``: models side by side) as a table or Markdown."""
+    from vtmodels.leaderboard import show_frame, side_by_side, to_markdown
+
     view = side_by_side(df) if compare else show_frame(df)
     if markdown:
         typer.echo(to_markdown(view), nl=False)
@@ -56,6 +62,8 @@ def export_command(
 ) -> None:
     """Write the leaderboard CSV: one row per (model, dataset, setting, affordance, k, metric),
     per-fold AUROC in fold_0..fold_4, mean and sample sd (ddof = 1) over the defined folds."""
+    from vtmodels.leaderboard import export, write_csv
+
     if output.exists() and output.is_dir():
         raise VtError(f"{output}: is a folder, expected a CSV file name")
     df = export(results, include_reported=include_reported)
@@ -77,6 +85,8 @@ def show_command(
     ),
 ) -> None:
     """Show the leaderboard of a results folder as a terminal table or as Markdown."""
+    from vtmodels.leaderboard import export
+
     df = export(results, include_reported=include_reported)
     print_leaderboard(df, Console(), markdown=markdown, compare=compare)
 

@@ -6,9 +6,7 @@ from pathlib import Path
 
 import typer
 
-from vtdata.store import load_dataset
 from vtmodels.overlay import ALPHA
-from vtmodels.predict_map import export_explorations, predict_map, write_prediction
 
 
 def predict(
@@ -56,6 +54,8 @@ def predict(
     """Predict one affordance map and draw it as a JET overlay on the image (red high, blue low,
     as in the paper's figures): the argmax ringed in white, explorations made on this same view
     ringed green (success) or red (failure)."""
+    from vtmodels.predict_map import predict_map, write_prediction
+
     pred = predict_map(run, image, explorations, affordance=affordance, device=device)
     files = write_prediction(pred, out, scale=scale, alpha=alpha, normalize=normalize)
     x, y = pred.argmax
@@ -87,6 +87,9 @@ def explorations(
     """Write an example input for vt predict from a dataset: k + 1 samples of one configuration,
     the first as query.png, the others as the explorations of exp.json (point, success, F/T,
     tactile, angle); the query's true point and outcome are recorded under exp.json's source."""
+    from vtdata.store import load_dataset
+    from vtmodels.predict_map import export_explorations
+
     files = export_explorations(
         load_dataset(dataset), config, out, affordance=affordance, k=k, seed=seed
     )

@@ -8,9 +8,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from vtmodels.evaluate import score_to_file
-
-from .evaluate import parse_ints
+from .options import parse_ints
 
 
 def score(
@@ -42,6 +40,8 @@ def score(
     ),
 ) -> None:
     """Score a run: AUROC per affordance and k from the map value at each query's point."""
+    from vtmodels.evaluate import score_to_file
+
     path = score_to_file(
         run,
         data,

@@ -4,13 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import typer
 
-from vtdata.atomic import write_bytes_atomic
-from vtdata.contact_sheet import contact_sheet
 from vtdata.errors import VtError
-from vtdata.store import load_dataset
 
 
 def show(
@@ -24,6 +20,12 @@ def show(
 ) -> None:
     """Write a contact sheet PNG of one configuration's samples, exploration points coloured by
     outcome: grasp green stable / red fail; push yellow translate, blue cw, grey ccw, red mixed."""
+    import cv2
+
+    from vtdata.atomic import write_bytes_atomic
+    from vtdata.contact_sheet import contact_sheet
+    from vtdata.store import load_dataset
+
     actions = {"all": None, "grasp": 0, "push": 1}
     if action not in actions:
         raise VtError(f"--action {action!r}: expected one of grasp, push, all")

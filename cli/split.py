@@ -9,8 +9,6 @@ from rich.console import Console
 from rich.table import Table
 
 from vtdata.errors import VtError
-from vtdata.splits import SETTINGS, make_splits, write_splits
-from vtdata.store import file_sha256, load_dataset
 
 
 def split(
@@ -29,6 +27,9 @@ def split(
     mass configurations (every object stays in training), `unseen` holds out whole objects.
     Writes JSON with the dataset's sha256 and the file's own sha256. Refuses (exit 2) when a
     setting cannot be made, saying which and why."""
+    from vtdata.splits import SETTINGS, make_splits, write_splits
+    from vtdata.store import file_sha256, load_dataset
+
     chosen = [s.strip() for s in settings.split(",") if s.strip()]
     unknown = [s for s in chosen if s not in SETTINGS]
     if unknown:

@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from vtmodels.zoo import Recipe, local_results, recipe, recipes, reported_figures
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from vtmodels.zoo import Recipe
 
 # The columns a reader compares with the paper's; vtmodels.zoo.local_results has the rest.
 _LOCAL_VIEW = (
@@ -28,7 +31,7 @@ _LOCAL_VIEW = (
 
 
 def _cell(v: Any) -> str:
-    if v is None or (isinstance(v, float) and pd.isna(v)):
+    if v is None or (isinstance(v, float) and math.isnan(v)):
         return ""
     if isinstance(v, float):
         return f"{v:.3f}"
@@ -52,6 +55,8 @@ def list_command(
 ) -> None:
     """Every recipe in the zoo: the registered affordance models, the location classifier and
     the offline DQN per state, with the paper's name and section."""
+    from vtmodels.zoo import recipes
+
     found = recipes()
     if as_json:
         typer.echo(json.dumps([r.to_dict() for r in found.values()], indent=1))
@@ -104,6 +109,8 @@ def show_command(
 ) -> None:
     """One recipe: description, registered config, paper reference and section, the paper's
     reported figures, and the best local results found under --results."""
+    from vtmodels.zoo import local_results, recipe, reported_figures
+
     r = recipe(name)
     reported = reported_figures(name)
     local = local_results(name, results) if results is not None else None

@@ -15,14 +15,15 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from vtdata import schema as S
 from vtdata.errors import VtDataError
-from vtdata.store import open_dataset
-from vtdata.summary import Summary, summarize
+
+if TYPE_CHECKING:
+    from vtdata.summary import Summary
 
 MAX_LISTED_INPUTS = 20  # input files listed with their sha256; all of them are in the provenance
 
@@ -240,6 +241,10 @@ def build_card(ds_path: str | os.PathLike[str], template: str | None = None) -> 
     ``template`` names the hand-written parts (:data:`TEMPLATES`; default: the file's source).
     Raises :class:`VtDataError` for an invalid file or an unknown template.
     """
+    # Imported here: `vt card --help` needs only the templates, not h5py.
+    from vtdata.store import open_dataset
+    from vtdata.summary import summarize
+
     path = Path(ds_path)
     info = open_dataset(path)
     summary = summarize(path)
