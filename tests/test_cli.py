@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 import vtcli
 from vtcli.app import COMMANDS, GROUPS, load_command
 
