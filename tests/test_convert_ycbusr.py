@@ -235,11 +235,55 @@ def test_skip_bad_counts_and_reports_skips(
     assert json.loads(json.dumps(ds.provenance)) == ds.provenance
 
 
-def test_a_configuration_with_two_objects_is_a_bad_row(tmp_path: Path) -> None:
+def test_per_object_numbering_scopes_each_configuration_to_its_object(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # c0 and c1 under both objects (the usual per-object numbering), w9 under L only.
     raw = tmp_path / "raw"
-    rows = good_rows(raw)
-    rows[2][1] = "L"  # T/w1 now claimed by L
+    block_image(raw, "img/a.png", (10, 20, 30))
+    rows = [
+        ["img/a.png", "T", "c0", "1.5", "3.5", "1", "1", "0", "0", "0", "0", "0"],
+        ["img/a.png", "L", "c0", "5.5", "7.5", "0", "2", "0", "0", "0", "0", "0"],
+        ["img/a.png", "T", "c1", "9.5", "11.5", "0", "3", "0", "0", "0", "0", "0"],
+        ["img/a.png", "L", "w9", "13.5", "15.5", "1", "4", "0", "0", "0", "0", "0"],
+        ["img/a.png", "L", "c1", "17.5", "19.5", "1", "5", "0", "0", "0", "0", "0"],
+        ["img/a.png", "T", "c0", "21.5", "23.5", "0", "6", "0", "0", "0", "0", "0"],
+    ]
     write_release(raw, rows)
-    with pytest.raises(VtDataError, match="line 4: configuration 'T/w1' belongs to object 'T'"):
-        convert_ycbusr(raw, tmp_path / "out.h5")
-    assert not (tmp_path / "out.h5").exists()
+    out = tmp_path / "out.h5"
+    code, _, err = run_vt(capsys, monkeypatch, "convert", "ycbusr", str(raw), "-o", str(out))
+    assert code == 0, err
+    ds = load_dataset(out)
+    assert ds.object_names == ["T", "L"]
+    assert ds.config_names == ["T/c0", "L/c0", "T/c1", "w9", "L/c1"]
+    assert ds.config_object.tolist() == [0, 1, 0, 1, 1]
+    assert ds.config.tolist() == [0, 1, 2, 3, 4, 0]
+    assert ds.outcome.tolist() == [1, 0, 0, 1, 1, 0]
+    np.testing.assert_allclose(ds.ft[:, 0], [1, 2, 3, 4, 5, 6])
+    # 176 -> 88 px: x' = (x + 0.5) / 2 - 0.5
+    np.testing.assert_allclose(ds.point[:, 0], [0.5, 2.5, 4.5, 6.5, 8.5, 10.5])
+    np.testing.assert_allclose(ds.point[:, 1], [1.5, 3.5, 5.5, 7.5, 9.5, 11.5])
+    assert ds.provenance["config_names_scoped_to_object"] == ["c0", "c1"]
+    # the seen split holds out configurations: T/c0 and L/c0 are two of them
+    from vtdata.splits import make_splits
+
+    doc = make_splits(ds, n_folds=5, seed=0, dataset_sha256="0" * 64, settings=["seen"])
+    held_out = sorted(c for f in doc["settings"]["seen"] for c in f["test_configs"])
+    assert held_out == sorted(ds.config_names)
+
+
+def test_two_configurations_that_would_share_a_stored_name_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # c0 repeats (T and L), so T's c0 is stored as T/c0, the name T's other configuration has.
+    raw = tmp_path / "raw"
+    block_image(raw, "img/a.png", (10, 20, 30))
+    rows = [
+        ["img/a.png", "T", "c0", "1", "1", "1", *["0"] * 6],
+        ["img/a.png", "L", "c0", "1", "1", "1", *["0"] * 6],
+        ["img/a.png", "T", "T/c0", "1", "1", "1", *["0"] * 6],
+    ]
+    write_release(raw, rows)
+    out = tmp_path / "out.h5"
+    code, _, err = run_vt(capsys, monkeypatch, "convert", "ycbusr", str(raw), "-o", str(out))
+    assert_bad_input(code, err, out, "line 2", "line 4", "would both be stored as 'T/c0'")

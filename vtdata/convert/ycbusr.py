@@ -8,7 +8,10 @@ a folder holding ``samples.csv``, one row per grasp, and the image files the row
     images/00000.png,T,T/w2,161.5,90.25,0.0,1,0.41,-0.12,-3.9,0.012,0.004,-0.001
 
 * ``image``: path relative to the folder (PNG, JPEG, anything OpenCV reads; any size);
-* ``object``, ``config``: names; a configuration belongs to one object;
+* ``object``, ``config``: names; a configuration is scoped to its object, so releases that
+  number configurations per object (``c0``, ``c1`` under every object) convert as they are: a
+  configuration name used under several objects is stored as ``object/config`` (``T/c0``,
+  ``L/c0``), a name used under one object is stored unchanged;
 * ``u``, ``v``: the grasp point in the raw image's pixels (u = column, v = row, pixel centres at
   integers, the OpenCV convention);
 * ``angle``: optional, rad in the image frame (suction grasps have no closing axis: 0 when the
@@ -276,6 +279,35 @@ def _parse_row(
     )
 
 
+def _config_names(
+    rows: list[_Row], layout: YcbusrLayout, csv_path: Path
+) -> dict[tuple[str, str], str]:
+    """The stored name of every (object, configuration) of the table: ``config`` when no other
+    object uses that name, else ``object/config``. Two pairs that would get the same stored name
+    are an error naming both lines."""
+    objects: dict[str, set[str]] = {}
+    first_line: dict[tuple[str, str], int] = {}
+    for r in rows:
+        o = (r.values.get(layout.source("object")) or "").strip()
+        c = (r.values.get(layout.source("config")) or "").strip()
+        if o and c:
+            objects.setdefault(c, set()).add(o)
+            first_line.setdefault((o, c), r.line)
+    stored: dict[tuple[str, str], str] = {}
+    owner: dict[str, tuple[str, str]] = {}
+    for o, c in first_line:
+        name = f"{o}/{c}" if len(objects[c]) > 1 else c
+        other = owner.setdefault(name, (o, c))
+        if other != (o, c):
+            raise VtDataError(
+                f"{csv_path}: configuration {c!r} of object {o!r} (line {first_line[(o, c)]})"
+                f" and configuration {other[1]!r} of object {other[0]!r} (line"
+                f" {first_line[other]}) would both be stored as {name!r}: rename one of them"
+            )
+        stored[(o, c)] = name
+    return stored
+
+
 def _read_table(csv_path: Path, layout: YcbusrLayout) -> tuple[list[_Row], bool]:
     """Rows of the table and whether it has an angle column; missing columns are errors."""
     try:
@@ -336,6 +368,7 @@ def convert_ycbusr(
     rows, has_angle = _read_table(csv_path, layout)
     if not rows:
         raise VtDataError(f"{csv_path}: the table has no rows")
+    config_names = _config_names(rows, layout, csv_path)
 
     bad = BadRecords(skip_bad)
     collector = SampleCollector(image_size=image_size)
@@ -362,27 +395,20 @@ def convert_ycbusr(
             if p.error is not None:
                 bad.reject(p.error)
             else:
-                owner = collector.config_conflict(p.object_name, p.config_name)
-                if owner is not None:
-                    bad.reject(
-                        f"{csv_path} line {p.line}: configuration {p.config_name!r} belongs to"
-                        f" object {owner!r} on an earlier line, not {p.object_name!r}"
-                    )
-                else:
-                    assert p.image is not None and p.point is not None and p.ft is not None
-                    inputs[p.image_name] = p.sha256
-                    n_bytes += p.n_bytes
-                    collector.add(
-                        image=p.image,
-                        object_name=p.object_name,
-                        config_name=p.config_name,
-                        action=S.ACTION_GRASP,
-                        point=p.point,
-                        angle=p.angle,
-                        outcome=p.success,
-                        ft=p.ft,
-                        tactile=nan_tactile,
-                    )
+                assert p.image is not None and p.point is not None and p.ft is not None
+                inputs[p.image_name] = p.sha256
+                n_bytes += p.n_bytes
+                collector.add(
+                    image=p.image,
+                    object_name=p.object_name,
+                    config_name=config_names[(p.object_name, p.config_name)],
+                    action=S.ACTION_GRASP,
+                    point=p.point,
+                    angle=p.angle,
+                    outcome=p.success,
+                    ft=p.ft,
+                    tactile=nan_tactile,
+                )
             if progress is not None:
                 progress(done, len(rows))
     if collector.n_samples == 0:
@@ -398,6 +424,9 @@ def convert_ycbusr(
             "image_size": image_size,
         },
         "angle_column": has_angle,
+        "config_names_scoped_to_object": sorted(
+            {c for (o, c), name in config_names.items() if name != c}
+        ),
         "n_rows": len(rows),
     }
     ds = collector.to_dataset(name or raw_dir.resolve().name or "ycbusr", "ycbusr", provenance)
