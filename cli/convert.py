@@ -3,12 +3,14 @@ validated vt dataset file."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 
+from vtdata.convert.imaging import DEFAULT_IMAGE_FIT
 from vtdata.convert.ros2_layout import HISTORY_S, PRE_CONTACT_S, TOLERANCE_S, LogLayout
 from vtdata.schema import IMAGE_SIZE
 
@@ -18,6 +20,14 @@ if TYPE_CHECKING:
     from vtdata.convert.report import ConvertReport
 
 _SHOWN_SKIPS = 10
+
+# The one image rule of both converters (vtdata.convert.imaging).
+_IMAGE_FIT_HELP = (
+    "How a frame becomes the square sample image: crop (default) cuts out the largest centred"
+    " square, keeping the aspect ratio (a point outside it is a bad record); stretch takes the"
+    " whole frame, changing the aspect ratio (x and y scale apart, angles with them). Either"
+    " way the part kept is area-resized to --image-size and the point mapped with it."
+)
 
 
 def _print_report(report: ConvertReport) -> None:
@@ -64,6 +74,7 @@ def ycbusr(
     image_size: int = typer.Option(
         IMAGE_SIZE, "--image-size", help="Side of the stored images in px."
     ),
+    image_fit: str = typer.Option(DEFAULT_IMAGE_FIT, "--image-fit", help=_IMAGE_FIT_HELP),
     name: str | None = typer.Option(
         None, "--name", help="Dataset name (default: the folder's name)."
     ),
@@ -71,8 +82,9 @@ def ycbusr(
     """Convert the YCBUSR release (Veres et al., suction grasps, 6-D F/T in N and N·m, no
     tactile) to a vt dataset. Rows: image, object, config, u and v (grasp point in the raw
     image's pixels, u = column), success (1/0), fx fy fz [N], tx ty tz [N·m], optional angle
-    [rad]. Images are resized to 88x88 with area interpolation and points scaled with them;
-    the file records every input's sha256."""
+    [rad]. A configuration is scoped to its object: a config name used under several objects
+    (c0, c1 under every object) is stored as object/config. Images become 88x88 by --image-fit
+    (default: the centred square, area-resized); the file records every input's sha256."""
     from vtdata.convert.ycbusr import YcbusrLayout, convert_ycbusr
 
     layout = YcbusrLayout.from_toml(columns) if columns is not None else None
@@ -85,6 +97,7 @@ def ycbusr(
             progress=progress,
             name=name,
             image_size=image_size,
+            image_fit=image_fit,
         )
     _print_report(report)
 
@@ -120,6 +133,11 @@ def mcap(
     image_size: int = typer.Option(
         IMAGE_SIZE, "--image-size", help="Side of the stored images in px."
     ),
+    image_fit: str = typer.Option(
+        DEFAULT_IMAGE_FIT,
+        "--image-fit",
+        help=_IMAGE_FIT_HELP + " A crop in --topics is used as it is.",
+    ),
     tolerance: float = typer.Option(
         TOLERANCE_S,
         "--tolerance",
@@ -143,11 +161,13 @@ def mcap(
     """Convert ROS 2 robot logs (MCAP) to a vt dataset: one sample per exploration event. F/T
     (N, N·m) is the wrench at t_mid minus the pre-contact mean; tactile (N) the XELA frames at
     t_contact, t_mid and t_end minus the pre-contact mean, divided by counts per newton; the
-    image is the last camera frame before contact. Streams through the log (memory does not
+    image is the last camera frame before contact, made 88x88 by --image-fit (default: the
+    centred square, area-resized). Streams through the log (memory does not
     grow with its length); the file records every input's sha256."""
     from vtdata.convert.ros2 import convert_mcap
 
-    layout = LogLayout.from_toml(topics) if topics is not None else None
+    layout = LogLayout.from_toml(topics) if topics is not None else LogLayout()
+    layout = dataclasses.replace(layout, fit=image_fit)
     with progress_bar("mcap", "messages") as progress:
         report = convert_mcap(
             path,

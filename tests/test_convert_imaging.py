@@ -8,12 +8,18 @@ import numpy as np
 import pytest
 
 from vtdata.convert.imaging import (
+    Window,
     _area_weights,
     area_preimage,
+    image_window,
     resize_area,
+    sample_angle,
+    sample_image,
+    sample_points,
     scale_angle,
     scale_points,
 )
+from vtdata.errors import VtDataError
 
 
 def test_scale_points_maps_pixel_centres_and_edges() -> None:
@@ -93,3 +99,23 @@ def test_area_preimage_error_only_where_it_clips() -> None:
 def test_area_preimage_refuses_downscaling() -> None:
     with pytest.raises(ValueError, match="upscales only"):
         area_preimage(np.zeros((88, 88, 3), np.uint8), (40, 40))
+
+
+def test_image_rule_on_a_portrait_frame_by_hand() -> None:
+    # 240 wide, 320 high: the centred square is rows 40..279
+    crop = image_window(240, 320)
+    assert crop == Window(0, 40, 240, 240)
+    assert image_window(240, 320, "stretch") == Window(0, 0, 240, 320)
+    got = sample_points(np.array([10.0, 50.0]), crop, 88)
+    np.testing.assert_allclose(got, [10.5 * 88 / 240 - 0.5, 10.5 * 88 / 240 - 0.5])
+    got = sample_points(np.array([10.0, 50.0]), Window(0, 0, 240, 320), 88)
+    np.testing.assert_allclose(got, [10.5 * 88 / 240 - 0.5, 50.5 * 88 / 320 - 0.5])
+    assert float(sample_angle(0.7, crop, 88)) == pytest.approx(0.7)
+    assert not crop.contains(10.0, 39.0) and crop.contains(10.0, 39.5)
+    img = np.zeros((320, 240, 3), np.uint8)
+    img[40:280] = 77
+    np.testing.assert_array_equal(sample_image(img, crop, 88), 77)
+    with pytest.raises(ValueError, match="exceeds the 240x320 px frame"):
+        sample_image(img, Window(10, 40, 240, 240), 88)
+    with pytest.raises(VtDataError, match="expected crop or stretch"):
+        image_window(240, 320, "pad")

@@ -336,6 +336,48 @@ def test_point_outside_the_crop_and_late_events(tmp_path: Path) -> None:
     assert not (tmp_path / "out.h5").exists()
 
 
+def test_stretch_keeps_the_whole_frame_and_scales_each_axis(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    log, trials = build(tmp_path)
+    b = LogBuilder(tmp_path / "band.mcap")
+    write_trial(b, 0, point=(20.0, 200.0))  # in the left band, outside the centred square
+    b.close()
+    out = tmp_path / "out.h5"
+    calib = str(calibration_file(tmp_path))
+    code, _, err = _convert(
+        capsys, monkeypatch, log, out, "--image-fit", "stretch", "--calibration", calib
+    )
+    assert code == 0, err
+    ds = load_dataset(out)
+    # 640x480 -> 88x88: x scales by 88 / 640, y by 88 / 480
+    want = ((320 + 0.5) * 88 / 640 - 0.5, (200 + 0.5) * 88 / 480 - 0.5)  # (43.5688, 36.2583)
+    np.testing.assert_allclose(ds.point, np.tile(want, (3, 1)), atol=1e-4)
+    for k, tr in enumerate(trials):
+        a = 0.25 * k
+        assert ds.angle[k] == pytest.approx(np.arctan2(88 / 480 * np.sin(a), 88 / 640 * np.cos(a)))
+        # the 80-px red bands become exactly 80 * 88 / 640 = 11 columns each side
+        np.testing.assert_array_equal(
+            ds.image[k, :, :11], np.broadcast_to((255, 0, 0), (88, 11, 3))
+        )
+        np.testing.assert_array_equal(ds.image[k, :, 11:77], tr.image[:, 11:77])
+        np.testing.assert_array_equal(
+            ds.image[k, :, 77:], np.broadcast_to((255, 0, 0), (88, 11, 3))
+        )
+    assert ds.provenance["args"]["topics"]["fit"] == "stretch"
+    # a point in the band: refused under the default crop, kept when stretched
+    with pytest.raises(VtDataError, match=r"outside the camera crop.*--image-fit stretch"):
+        convert_mcap(b.path, out, calibration=calibration_file(tmp_path))
+    convert_mcap(
+        b.path, out, topics=LogLayout(fit="stretch"), calibration=calibration_file(tmp_path)
+    )
+    np.testing.assert_allclose(
+        load_dataset(out).point[0], [20.5 * 88 / 640 - 0.5, want[1]], atol=1e-4
+    )
+    code, _, err = _convert(capsys, monkeypatch, log, out, "--image-fit", "fill")
+    assert code == 2 and "image fit 'fill' is unknown: expected crop or stretch" in err
+
+
 def test_an_event_logged_seconds_after_its_trial_still_finds_its_messages(tmp_path: Path) -> None:
     b = LogBuilder(tmp_path / "log.mcap")
     tr = write_trial(b, 0, event_delay_s=6.0)  # 7 s after contact: within the 10 s kept

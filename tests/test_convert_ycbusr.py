@@ -78,20 +78,70 @@ def test_hand_written_release_converts_to_the_values_worked_out_by_hand(tmp_path
     assert report.sha256 == file_sha256(tmp_path / "out.h5")
 
 
-def test_non_square_images_scale_points_and_angles_per_axis(tmp_path: Path) -> None:
+def banded_image(root: Path, name: str) -> tuple[tuple[int, int, int], ...]:
+    """A 320x240 PNG: columns 0-39 in one colour, the centred 240x240 square in another,
+    columns 280-319 in a third. Returns the three colours (RGB)."""
+    left, inner, right = (200, 30, 30), (20, 90, 160), (40, 220, 60)
+    img = np.empty((240, 320, 3), np.uint8)
+    img[:, :40], img[:, 40:280], img[:, 280:] = left, inner, right
+    assert cv2.imwrite(str(root / name), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    return left, inner, right
+
+
+def test_non_square_image_default_is_the_centred_square(tmp_path: Path) -> None:
     root = tmp_path / "raw"
     root.mkdir()
-    img = np.full((240, 320, 3), 90, np.uint8)
-    cv2.imwrite(str(root / "wide.png"), img)
+    _, inner, _ = banded_image(root, "wide.png")
     header = [*HEADER, "angle"]
-    row = ["wide.png", "I", "I/w0", "159.5", "119.5", "1", *["0"] * 6, str(np.pi / 4)]
+    row = ["wide.png", "I", "I/w0", "100", "30", "1", *["0"] * 6, str(np.pi / 4)]
     write_release(root, [row], header)
     convert_ycbusr(root, tmp_path / "out.h5")
     ds = load_dataset(tmp_path / "out.h5")
-    np.testing.assert_allclose(ds.point[0], [43.5, 43.5], atol=1e-5)  # the centre stays central
-    # a 45-degree axis: x shrinks by 88/320, y by 88/240
-    want = np.arctan2(88 / 240, 88 / 320)
-    assert ds.angle[0] == pytest.approx(want, abs=1e-6)
+    # square x0 = 40, side 240, then 240 -> 88: x' = (x - 40 + 0.5) * 88 / 240 - 0.5
+    want = [(100 - 40 + 0.5) * 88 / 240 - 0.5, (30 + 0.5) * 88 / 240 - 0.5]
+    np.testing.assert_allclose(ds.point[0], want, atol=1e-5)  # (21.683, 10.683)
+    assert ds.angle[0] == pytest.approx(np.pi / 4)  # one scale for both axes
+    np.testing.assert_array_equal(ds.image[0], np.broadcast_to(inner, (88, 88, 3)))
+    assert ds.provenance["args"]["image_fit"] == "crop"
+
+
+def test_non_square_image_stretched_scales_points_and_angles_per_axis(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    root = tmp_path / "raw"
+    root.mkdir()
+    left, inner, right = banded_image(root, "wide.png")
+    header = [*HEADER, "angle"]
+    rows = [
+        ["wide.png", "I", "I/w0", "100", "30", "1", *["0"] * 6, str(np.pi / 4)],
+        ["wide.png", "I", "I/w0", "20", "30", "0", *["0"] * 6, "0"],  # in the left band
+    ]
+    write_release(root, rows, header)
+    out = tmp_path / "out.h5"
+    args = ("convert", "ycbusr", str(root), "-o", str(out))
+    # the default crop has no pixel for the second row's point: a bad row, naming the way out
+    code, _, err = run_vt(capsys, monkeypatch, *args)
+    assert_bad_input(code, err, out, "line 3", "outside the centred square", "--image-fit stretch")
+    code, _, err = run_vt(capsys, monkeypatch, *args, "--image-fit", "stretch")
+    assert code == 0, err
+    ds = load_dataset(out)
+    # x scales by 88 / 320, y by 88 / 240
+    want = [
+        [100.5 * 88 / 320 - 0.5, 30.5 * 88 / 240 - 0.5],
+        [20.5 * 88 / 320 - 0.5, 30.5 * 88 / 240 - 0.5],
+    ]
+    np.testing.assert_allclose(ds.point, want, atol=1e-5)  # (27.1375, 10.683), (5.1375, ...)
+    assert ds.angle[0] == pytest.approx(np.arctan2(88 / 240, 88 / 320), abs=1e-6)
+    # each 40-px band becomes exactly 40 * 88 / 320 = 11 columns
+    np.testing.assert_array_equal(ds.image[0, :, :11], np.broadcast_to(left, (88, 11, 3)))
+    np.testing.assert_array_equal(ds.image[0, :, 11:77], np.broadcast_to(inner, (88, 66, 3)))
+    np.testing.assert_array_equal(ds.image[0, :, 77:], np.broadcast_to(right, (88, 11, 3)))
+    assert ds.provenance["args"]["image_fit"] == "stretch"
+    other = tmp_path / "other.h5"
+    code, _, err = run_vt(
+        capsys, monkeypatch, "convert", "ycbusr", str(root), "-o", str(other), "--image-fit", "sq"
+    )
+    assert_bad_input(code, err, other, "image fit 'sq' is unknown: expected crop or stretch")
 
 
 def test_column_map_renames_columns_and_the_table(tmp_path: Path) -> None:

@@ -1,5 +1,19 @@
 """Image geometry shared by the converters and the raw writers.
 
+**The image rule** (one for both converters). A raw frame of any size becomes the dataset's
+square image through a *window*, the part of the frame kept, chosen by the fit:
+
+* ``crop`` (the default): the largest centred square, ``side = min(W, H)`` at
+  ``x0 = (W - side) // 2``, ``y0 = (H - side) // 2``. The aspect ratio is kept and a point maps
+  as ``x' = (x - x0 + 0.5) * S / side - 0.5`` (likewise ``y``); angles are unchanged. A point
+  outside the square has no image to land in: a bad record.
+* ``stretch``: the whole frame. Columns and rows scale apart (``S / W`` and ``S / H``), so shapes
+  and angles change with the aspect ratio, ``a' = atan2(sy sin a, sx cos a)``; every point
+  of the frame is kept.
+
+The window is then resized to ``S x S`` with area interpolation (:func:`sample_image`), points by
+:func:`sample_points`, angles by :func:`sample_angle`.
+
 Pixel coordinates follow OpenCV: pixel centres sit at integer coordinates, ``x`` is the column and
 ``y`` the row, and the image spans ``[-0.5, W - 0.5]`` horizontally. Resizing a ``W``-wide image
 to ``w`` columns maps a point as ``x' = (x + 0.5) * w / W - 0.5``, the same correspondence
@@ -14,16 +28,83 @@ of the larger image allows.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import cast
 
-import cv2
 import numpy as np
+
+from vtdata.errors import VtDataError
+
+IMAGE_FITS = ("crop", "stretch")
+DEFAULT_IMAGE_FIT = "crop"
+
+
+@dataclass(frozen=True)
+class Window:
+    """The part of a frame that becomes the sample image: columns ``x0 .. x0 + width - 1`` and
+    rows ``y0 .. y0 + height - 1`` (px)."""
+
+    x0: int
+    y0: int
+    width: int
+    height: int
+
+    def contains(self, x: float, y: float) -> bool:
+        """Whether the point (x = column, y = row, px in the frame) lies in the window (pixel
+        edges included)."""
+        return (
+            self.x0 - 0.5 <= x <= self.x0 + self.width - 0.5
+            and self.y0 - 0.5 <= y <= self.y0 + self.height - 0.5
+        )
+
+    def describe(self) -> str:
+        return f"x0={self.x0}, y0={self.y0}, {self.width}x{self.height} px"
+
+
+def check_fit(fit: str) -> str:
+    """``fit`` itself when it is one of :data:`IMAGE_FITS`, else a VtDataError naming them."""
+    if fit not in IMAGE_FITS:
+        raise VtDataError(f"image fit {fit!r} is unknown: expected {' or '.join(IMAGE_FITS)}")
+    return fit
+
+
+def image_window(width: int, height: int, fit: str = DEFAULT_IMAGE_FIT) -> Window:
+    """The window of a ``width`` x ``height`` frame that ``fit`` keeps (module docstring)."""
+    if check_fit(fit) == "stretch":
+        return Window(0, 0, width, height)
+    side = min(width, height)
+    return Window((width - side) // 2, (height - side) // 2, side, side)
+
+
+def sample_image(image: np.ndarray, window: Window, size: int) -> np.ndarray:
+    """The window of ``image`` (uint8 [H, W] or [H, W, C]) resized to ``size`` x ``size`` with
+    area interpolation. A window that leaves the image raises ValueError."""
+    h, w = image.shape[:2]
+    x0, y0 = window.x0, window.y0
+    if x0 + window.width > w or y0 + window.height > h:
+        raise ValueError(f"the image window ({window.describe()}) exceeds the {w}x{h} px frame")
+    part = image[y0 : y0 + window.height, x0 : x0 + window.width]
+    return resize_area(np.ascontiguousarray(part), (size, size))
+
+
+def sample_points(points: np.ndarray, window: Window, size: int) -> np.ndarray:
+    """Points (x, y px in the frame, float [..., 2]) in the ``size`` x ``size`` sample image:
+    shifted by the window's origin, then scaled as :func:`scale_points`; float64."""
+    p = np.asarray(points, dtype=np.float64) - np.array([window.x0, window.y0])
+    return scale_points(p, (window.height, window.width), (size, size))
+
+
+def sample_angle(angle: np.ndarray | float, window: Window, size: int) -> np.ndarray:
+    """Direction angles (rad, image frame) in the sample image (:func:`scale_angle`)."""
+    return scale_angle(np.asarray(angle), (window.height, window.width), (size, size))
 
 
 def resize_area(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """Resize ``image`` (uint8 [H, W] or [H, W, C]) to ``size`` = (rows, columns) with OpenCV's
     area interpolation (pixel-area averaging when shrinking)."""
+    import cv2  # here, not at the top: the CLI reads this module's names for its --help
+
     rows, cols = size
     if image.shape[0] == rows and image.shape[1] == cols:
         return np.ascontiguousarray(image)
@@ -63,6 +144,8 @@ def scale_angle(
 def _area_weights(n_src: int, n_dst: int) -> np.ndarray:
     """OpenCV's area-interpolation weights from ``n_src`` to ``n_dst`` samples, float64
     [n_dst, n_src] (each row sums to 1), read off by resizing an identity matrix."""
+    import cv2
+
     eye = np.eye(n_src, dtype=np.float32)
     resized = cv2.resize(eye, (n_dst, n_src), interpolation=cv2.INTER_AREA)  # [n_src, n_dst]
     return resized.T.astype(np.float64)
@@ -78,6 +161,8 @@ def _area_inverse(n_src: int, n_dst: int) -> np.ndarray:
 
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """float32 matrix product through OpenCV."""
+    import cv2
+
     gemm = cast(Callable[..., np.ndarray], cv2.gemm)
     return np.asarray(gemm(a, b, 1.0, None, 0.0))
 

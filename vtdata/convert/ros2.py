@@ -58,8 +58,9 @@ from vtdata import __version__
 from vtdata import schema as S
 from vtdata.convert import ros2_messages as M
 from vtdata.convert.calibration import XelaCalibration, load_calibration
+from vtdata.convert.imaging import sample_image
 from vtdata.convert.report import BadRecords, ConvertReport, write_and_report
-from vtdata.convert.ros2_align import Aligner, AlignSettings, Frame, Lazy, crop_resize, parse_event
+from vtdata.convert.ros2_align import Aligner, AlignSettings, Frame, Lazy, parse_event
 from vtdata.convert.ros2_layout import (
     CAMERA_TOPIC,
     COMPRESSED_CAMERA_TOPIC,
@@ -73,7 +74,6 @@ from vtdata.convert.ros2_layout import (
     TACTILE_TOPIC,
     TOLERANCE_S,
     LogLayout,
-    centred_square,
 )
 from vtdata.convert.ros2_writer import write_mcap_logs
 from vtdata.convert.samples import SampleCollector
@@ -154,9 +154,9 @@ def _intake(
             aligner.add(kind, t, Frame(width=0, height=0, error=str(e)), where)
             return
         h, w = rgb.shape[:2]
-        crop = cfg.layout.crop or centred_square(w, h)
+        window = cfg.layout.window(w, h)
         try:
-            frame = Frame(width=w, height=h, small=crop_resize(rgb, crop, cfg.image_size))
+            frame = Frame(width=w, height=h, small=sample_image(rgb, window, cfg.image_size))
         except ValueError as e:
             frame = Frame(width=w, height=h, error=str(e))
         aligner.add(kind, t, frame, where)

@@ -28,14 +28,13 @@ import numpy as np
 from vtdata import schema as S
 from vtdata.convert import ros2_messages as M
 from vtdata.convert.calibration import XelaCalibration
-from vtdata.convert.imaging import resize_area, scale_points
+from vtdata.convert.imaging import Window, sample_angle, sample_image, sample_points
 from vtdata.convert.report import BadRecords
 from vtdata.convert.ros2_layout import (
     MAX_TRIAL_S,
     NS,
     REORDER_SLACK_S,
     LogLayout,
-    centred_square,
 )
 from vtdata.convert.samples import SampleCollector
 
@@ -313,16 +312,15 @@ class Aligner:
                 f" (t_contact {e.t_contact})"
             )
         frame: Frame = cam.items[j]
-        small, crop = self._frame_image(frame)
-        x0, y0, side = crop
+        small, window = self._frame_image(frame)
         px, py = e.point
-        if not (x0 - 0.5 <= px <= x0 + side - 0.5 and y0 - 0.5 <= py <= y0 + side - 0.5):
+        if not window.contains(px, py):
             raise _TrialError(
-                f"point ({px}, {py}) lies outside the camera crop (x0={x0}, y0={y0}, side={side})"
+                f"point ({px}, {py}) lies outside the camera crop ({window.describe()}):"
+                " --image-fit stretch keeps the whole frame"
             )
-        point = scale_points(
-            np.array([px - x0, py - y0]), (side, side), (cfg.image_size, cfg.image_size)
-        )
+        point = sample_points(np.array([px, py]), window, cfg.image_size)
+        angle = float(sample_angle(e.angle, window, cfg.image_size))
         # force/torque
         ft = self._at(e, "ft", [("t_mid", e.t_mid)], topics.ft)[0] - self._pre_contact(
             "ft", e, topics.ft
@@ -341,27 +339,27 @@ class Aligner:
             "config_name": e.config_name,
             "action": e.action,
             "point": point,
-            "angle": e.angle,
+            "angle": angle,
             "outcome": e.outcome,
             "ft": ft,
             "tactile": tactile,
         }
 
-    def _frame_image(self, frame: Frame) -> tuple[np.ndarray, tuple[int, int, int]]:
-        crop = self.cfg.layout.crop or centred_square(frame.width, frame.height)
+    def _frame_image(self, frame: Frame) -> tuple[np.ndarray, Window]:
+        window = self.cfg.layout.window(frame.width, frame.height)
         if frame.small is None:
             if frame.error is None and frame.lazy is not None:
                 try:
                     rgb = frame.lazy.get()
                     frame.height, frame.width = rgb.shape[:2]
-                    crop = self.cfg.layout.crop or centred_square(frame.width, frame.height)
-                    frame.small = crop_resize(rgb, crop, self.cfg.image_size)
+                    window = self.cfg.layout.window(frame.width, frame.height)
+                    frame.small = sample_image(rgb, window, self.cfg.image_size)
                 except ValueError as err:
                     frame.error = str(err)
             if frame.error is not None:
                 raise _TrialError(f"the camera frame before contact is unusable: {frame.error}")
         assert frame.small is not None
-        return frame.small, crop
+        return frame.small, window
 
     def _check_kept(self, e: Event, kind: str, since: int) -> None:
         """Raise when messages of ``kind`` from ``since`` on may already have been dropped:
@@ -408,11 +406,3 @@ class Aligner:
 
 class _TrialError(Exception):
     """Why one trial cannot be converted (becomes a bad record)."""
-
-
-def crop_resize(rgb: np.ndarray, crop: tuple[int, int, int], size: int) -> np.ndarray:
-    x0, y0, side = crop
-    h, w = rgb.shape[:2]
-    if x0 + side > w or y0 + side > h:
-        raise ValueError(f"crop (x0={x0}, y0={y0}, side={side}) exceeds the {w}x{h} px frame")
-    return resize_area(np.ascontiguousarray(rgb[y0 : y0 + side, x0 : x0 + side]), (size, size))

@@ -8,6 +8,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from vtdata.convert.imaging import DEFAULT_IMAGE_FIT, Window, check_fit, image_window
 from vtdata.convert.toml_maps import check_keys, read_toml, string_table
 from vtdata.errors import VtDataError
 
@@ -37,7 +38,9 @@ class LogLayout:
 
     ``image`` lists candidate topics, the first one present is used. ``tactile_sensor_pos``
     picks a sensor of the ``SensStream`` by its ``sensor_pos`` (None: the first listed).
-    ``crop`` = (x0, y0, side) in camera pixels; None crops the centred square. From TOML
+    ``crop`` = (x0, y0, side) in camera pixels; None applies ``fit``, the image rule of
+    :mod:`vtdata.convert.imaging` (``crop``: the centred square, ``stretch``: the whole frame;
+    set by ``--image-fit``). From TOML
     (``--topics MAP.toml``)::
 
         [topics]
@@ -57,6 +60,17 @@ class LogLayout:
     events: str = EVENTS_TOPIC
     tactile_sensor_pos: int | None = None
     crop: tuple[int, int, int] | None = None
+    fit: str = DEFAULT_IMAGE_FIT
+
+    def __post_init__(self) -> None:
+        check_fit(self.fit)
+
+    def window(self, width: int, height: int) -> Window:
+        """The part of a ``width`` x ``height`` camera frame that becomes the sample image."""
+        if self.crop is not None:
+            x0, y0, side = self.crop
+            return Window(x0, y0, side, side)
+        return image_window(width, height, self.fit)
 
     @classmethod
     def from_toml(cls, path: str | os.PathLike[str]) -> LogLayout:
@@ -106,10 +120,11 @@ class LogLayout:
             "events": self.events,
             "tactile_sensor_pos": self.tactile_sensor_pos,
             "crop": None if self.crop is None else list(self.crop),
+            "fit": self.fit,
         }
 
 
 def centred_square(width: int, height: int) -> tuple[int, int, int]:
     """The largest centred square of a ``width`` x ``height`` image: (x0, y0, side) px."""
-    side = min(width, height)
-    return ((width - side) // 2, (height - side) // 2, side)
+    w = image_window(width, height, "crop")
+    return (w.x0, w.y0, w.width)

@@ -19,9 +19,11 @@ a folder holding ``samples.csv``, one row per grasp, and the image files the row
 * ``success``: 1/0 (also true/false, yes/no);
 * ``fx fy fz`` [N], ``tx ty tz`` [N·m]: the tared wrench.
 
-``--columns MAP.toml`` renames columns for other layouts (see :class:`YcbusrLayout`). Images are
-resized to 88x88 with OpenCV's area interpolation and points scaled with them
-(:mod:`vtdata.convert.imaging`).
+``--columns MAP.toml`` renames columns for other layouts (see :class:`YcbusrLayout`). Images
+become 88x88 by the converters' one image rule (:mod:`vtdata.convert.imaging`): by default the
+largest centred square is cut out and area-resized, points mapped with it (a point outside the
+square is a bad row); ``image_fit="stretch"`` resizes the whole image instead, points and angles
+scaled per axis.
 """
 
 from __future__ import annotations
@@ -44,7 +46,17 @@ import numpy as np
 from vtdata import __version__
 from vtdata import schema as S
 from vtdata.atomic import atomic_path
-from vtdata.convert.imaging import area_preimage, resize_area, scale_angle, scale_points
+from vtdata.convert.imaging import (
+    DEFAULT_IMAGE_FIT,
+    area_preimage,
+    check_fit,
+    image_window,
+    sample_angle,
+    sample_image,
+    sample_points,
+    scale_angle,
+    scale_points,
+)
 from vtdata.convert.report import BadRecords, ConvertReport, write_and_report
 from vtdata.convert.samples import SampleCollector
 from vtdata.convert.toml_maps import check_keys, read_toml, string_table
@@ -195,7 +207,13 @@ def _number(value: str) -> float | None:
 
 
 def _parse_row(
-    row: _Row, raw_dir: Path, csv_path: Path, layout: YcbusrLayout, has_angle: bool, size: int
+    row: _Row,
+    raw_dir: Path,
+    csv_path: Path,
+    layout: YcbusrLayout,
+    has_angle: bool,
+    size: int,
+    fit: str,
 ) -> _Parsed:
     """Validate and convert one row (runs in a worker thread: no shared state)."""
     where = f"{csv_path} line {row.line}"
@@ -263,7 +281,15 @@ def _parse_row(
             error=f"{where}: point (u={point[0]}, v={point[1]}) lies outside the image"
             f" {image_path.name} ({w}x{h} px)",
         )
-    rgb = cv2.cvtColor(resize_area(bgr, (size, size)), cv2.COLOR_BGR2RGB)
+    window = image_window(w, h, fit)
+    if not window.contains(point[0], point[1]):
+        return _Parsed(
+            row.line,
+            error=f"{where}: point (u={point[0]}, v={point[1]}) lies outside the centred square"
+            f" ({window.describe()}) of the image {image_path.name} ({w}x{h} px):"
+            " --image-fit stretch keeps the whole image",
+        )
+    rgb = cv2.cvtColor(sample_image(bgr, window, size), cv2.COLOR_BGR2RGB)
     return _Parsed(
         row.line,
         image_name=image_name,
@@ -272,8 +298,8 @@ def _parse_row(
         image=rgb,
         object_name=object_name,
         config_name=config_name,
-        point=scale_points(point, (h, w), (size, size)),
-        angle=float(scale_angle(np.array(angle), (h, w), (size, size))),
+        point=sample_points(point, window, size),
+        angle=float(sample_angle(angle, window, size)),
         success=success,
         ft=ft,
     )
@@ -345,6 +371,7 @@ def convert_ycbusr(
     *,
     name: str | None = None,
     image_size: int = S.IMAGE_SIZE,
+    image_fit: str = DEFAULT_IMAGE_FIT,
     workers: int | None = None,
 ) -> ConvertReport:
     """Convert a YCBUSR raw folder to a vt dataset file at ``out`` (written atomically).
@@ -354,14 +381,16 @@ def convert_ycbusr(
     line, or with ``skip_bad`` is counted and reported. The dataset has ``source="ycbusr"``,
     action grasp, outcome = success, tactile NaN, pose unknown, and provenance holding the
     converter's arguments and the sha256 of the table and of every image.
-    ``progress(done, total)`` is called per row. ``workers`` threads decode images (default:
-    up to 4).
+    ``image_fit`` is the image rule of :mod:`vtdata.convert.imaging` (``crop``: the centred
+    square, ``stretch``: the whole image). ``progress(done, total)`` is called per row.
+    ``workers`` threads decode images (default: up to 4).
     """
     t0 = time.perf_counter()
     raw_dir = Path(raw_dir)
     out = Path(out)
     if not raw_dir.is_dir():
         raise VtDataError(f"{raw_dir}: not a folder: expected the YCBUSR release folder")
+    check_fit(image_fit)
     layout = columns if isinstance(columns, YcbusrLayout) else YcbusrLayout(columns=columns or {})
     check_keys("--columns", layout.columns, COLUMNS, "the column map")
     csv_path = raw_dir / layout.csv_name
@@ -378,7 +407,7 @@ def convert_ycbusr(
     nan_tactile = np.full((S.N_TACTILE_FRAMES, S.TACTILE_DIM), np.nan, dtype=np.float32)
 
     def parse(r: _Row) -> _Parsed:
-        return _parse_row(r, raw_dir, csv_path, layout, has_angle, image_size)
+        return _parse_row(r, raw_dir, csv_path, layout, has_angle, image_size, image_fit)
 
     with ThreadPoolExecutor(max_workers=n_workers) as pool:
         # Bounded look-ahead keeps memory flat; results come back in row order.
@@ -422,6 +451,7 @@ def convert_ycbusr(
             "columns": dict(layout.columns),
             "skip_bad": skip_bad,
             "image_size": image_size,
+            "image_fit": image_fit,
         },
         "angle_column": has_angle,
         "config_names_scoped_to_object": sorted(
