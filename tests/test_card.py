@@ -110,3 +110,33 @@ def test_vt_card_writes_the_file(
     code, _, err = run_vt(capsys, monkeypatch, "card", str(bad), "-o", str(tmp_path / "b.md"))
     assert code == 2 and len(err.strip().splitlines()) == 1 and "not an HDF5 file" in err
     assert not (tmp_path / "b.md").exists()
+
+
+@pytest.mark.parametrize(
+    ("provenance", "fragment"),
+    [
+        (
+            {"converter": "vt convert ycbusr", "args": {"image_fit": "crop"}},
+            "Images (`--image-fit crop`): the largest centred square of each raw image",
+        ),
+        (
+            {"converter": "vt convert mcap", "args": {"topics": {"crop": None, "fit": "stretch"}}},
+            "Images (`--image-fit stretch`): each whole raw image is resized",
+        ),
+        # converted before the rule was shared: ycbusr resized the whole image
+        ({"converter": "vt convert ycbusr", "args": {}}, "(`--image-fit stretch`)"),
+        (
+            {"converter": "vt convert mcap", "args": {"topics": {"crop": [80, 0, 480]}}},
+            "the 480x480 px square at x0=80, y0=0 of each camera frame",
+        ),
+        ({"generator": "vtdata.sim.simulate"}, "rendered by the simulator at 88x88 px"),
+    ],
+)
+def test_preprocessing_states_the_image_rule_the_file_records(
+    tmp_path: Path, provenance: dict[str, object], fragment: str
+) -> None:
+    ds = make_dataset(n_per_config=2)
+    ds.provenance = provenance
+    text = build_card(write_dataset(ds, tmp_path / "d.h5"))
+    preprocessing = text.split("## Preprocessing, cleaning, labeling", 1)[1].split("\n## ")[0]
+    assert fragment in preprocessing

@@ -44,11 +44,9 @@ class CardTemplate:
 
 
 _VT_PREPROCESSING = (
-    "Images are resized to the stored size with OpenCV's area interpolation and the manipulation"
-    " point is scaled with them (pixel centres at integer coordinates). Affordance labels are not"
-    " stored: `grasp` succeeds on outcome `stable`, `push_translate`, `push_cw` and `push_ccw` on"
-    " outcomes `translate`, `cw` and `ccw`. The exploration region of a sample is a disk of"
-    " radius 5 px around its point unless the file stores a mask."
+    "Affordance labels are not stored: `grasp` succeeds on outcome `stable`, `push_translate`,"
+    " `push_cw` and `push_ccw` on outcomes `translate`, `cw` and `ccw`. The exploration region"
+    " of a sample is a disk of radius 5 px around its point unless the file stores a mask."
 )
 
 TEMPLATES: dict[str, CardTemplate] = {
@@ -154,6 +152,44 @@ TEMPLATES: dict[str, CardTemplate] = {
 }
 
 
+def _image_rule(prov: dict[str, Any], h: int, w: int) -> str:
+    """How the file's images were made, from its provenance: the converters' image rule
+    (:mod:`vtdata.convert.imaging`) with the fit they recorded, or the simulator's render."""
+    from vtdata.convert.imaging import FIT_DESCRIPTIONS
+
+    converter = str(prov.get("converter", ""))
+    args = prov.get("args", {}) if isinstance(prov.get("args"), dict) else {}
+    if converter == "vt convert ycbusr":
+        # Files converted before the rule was shared record no fit: the whole image was resized.
+        fit = args.get("image_fit", "stretch")
+    elif converter == "vt convert mcap":
+        topics = args.get("topics", {}) if isinstance(args.get("topics"), dict) else {}
+        if topics.get("crop") is not None:
+            x0, y0, side = topics["crop"]
+            return (
+                f"Images: the {side}x{side} px square at x0={x0}, y0={y0} of each camera frame"
+                f" (named in the topic map) is resized to {w}x{h} px with OpenCV's area"
+                " interpolation; the point is shifted by its corner and scaled with it."
+            )
+        fit = topics.get("fit", "crop")
+    elif prov.get("generator") == "vtdata.sim.simulate":
+        return (
+            f"Images are rendered by the simulator at {w}x{h} px (no resizing); points are in"
+            " their pixels (pixel centres at integer coordinates)."
+        )
+    else:
+        return (
+            f"Images are {w}x{h} px as the source wrote them; points are in their pixels (pixel"
+            " centres at integer coordinates)."
+        )
+    if fit not in FIT_DESCRIPTIONS:
+        return f"Images: made {w}x{h} px by the image fit {fit!r} recorded in the provenance."
+    return (
+        f"Images (`--image-fit {fit}`): {FIT_DESCRIPTIONS[fit]} ({w}x{h} px, pixel centres at"
+        " integer coordinates)."
+    )
+
+
 def _size_category(n: int) -> str:
     for bound, label in (
         (1_000, "n<1K"),
@@ -255,6 +291,7 @@ def build_card(ds_path: str | os.PathLike[str], template: str | None = None) -> 
         raise VtDataError(f"unknown card template {key!r}: expected one of {', '.join(TEMPLATES)}")
     tpl = TEMPLATES[key]
     prov = json.loads(attrs[S.ATTR_PROVENANCE])
+    h, w = summary.image_size
     n = summary.n_samples
     file_bytes = path.stat().st_size
     header = {
@@ -270,7 +307,6 @@ def build_card(ds_path: str | os.PathLike[str], template: str | None = None) -> 
             "dataset_size": file_bytes,
         },
     }
-    h, w = summary.image_size
     n_grasp = sum(o["n_grasp"] for o in summary.per_object)
     n_push = sum(o["n_push"] for o in summary.per_object)
     out: list[str] = ["---", yaml.safe_dump(header, sort_keys=False).rstrip(), "---", ""]
@@ -367,7 +403,7 @@ def build_card(ds_path: str | os.PathLike[str], template: str | None = None) -> 
         "",
         "## Preprocessing, cleaning, labeling",
         "",
-        tpl.preprocessing,
+        _image_rule(prov, h, w) + " " + tpl.preprocessing,
         "",
         "## Uses",
         "",

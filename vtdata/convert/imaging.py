@@ -39,6 +39,16 @@ from vtdata.errors import VtDataError
 IMAGE_FITS = ("crop", "stretch")
 DEFAULT_IMAGE_FIT = "crop"
 
+# The rule in words, for data cards and help pages.
+FIT_DESCRIPTIONS = {
+    "crop": "the largest centred square of each raw image is cut out (aspect ratio kept) and"
+    " resized to the stored size with OpenCV's area interpolation; the point is shifted by the"
+    " square's corner and scaled with it, angles are unchanged",
+    "stretch": "each whole raw image is resized to the stored size with OpenCV's area"
+    " interpolation, changing its aspect ratio; the point's x and y are scaled apart and angles"
+    " turned with them",
+}
+
 
 @dataclass(frozen=True)
 class Window:
