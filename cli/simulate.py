@@ -9,9 +9,7 @@ import typer
 from rich.console import Console
 
 from vtdata.errors import VtError
-from vtdata.sim import PROFILES, simulate
-from vtdata.sim.profiles import get_profile
-from vtdata.store import file_sha256, write_dataset
+from vtdata.sim.profiles import PROFILES
 
 from .progress import progress_bar
 
@@ -42,6 +40,10 @@ def simulate_command(
     """Simulate a built-in dataset: polyomino objects with hidden weights, grasps (two-finger
     or suction) and pushes, wrist F/T (N, N·m) and 4x4x3 tactile frames (N), 88x88 top-down
     images. Deterministic: the same seed gives the same /samples bytes."""
+    from vtdata.sim import simulate
+    from vtdata.sim.profiles import get_profile
+    from vtdata.store import file_sha256, write_dataset
+
     if profile not in PROFILES:
         raise VtError(f"unknown profile {profile!r}: expected one of {', '.join(PROFILES)}")
     if not scale > 0:
