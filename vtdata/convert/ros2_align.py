@@ -315,9 +315,10 @@ class Aligner:
         small, window = self._frame_image(frame)
         px, py = e.point
         if not window.contains(px, py):
+            cropped = topics.crop is None and topics.fit == "crop"
             raise _TrialError(
-                f"point ({px}, {py}) lies outside the camera crop ({window.describe()}):"
-                " --image-fit stretch keeps the whole frame"
+                f"point ({px}, {py}) lies outside the camera crop ({window.describe()})"
+                + (": --image-fit stretch keeps the whole frame" if cropped else "")
             )
         point = sample_points(np.array([px, py]), window, cfg.image_size)
         angle = float(sample_angle(e.angle, window, cfg.image_size))
