@@ -33,15 +33,17 @@ def _vt() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "vtcli.app"]
 
 
-def _time(cmd: list[str], repeat: int) -> tuple[float, float]:
-    """(fastest, median) wall time of ``cmd`` over ``repeat`` fresh runs (output discarded).
-    The fastest run is the one least disturbed by other jobs on a shared machine."""
-    times = []
+def _time(cmds: list[list[str]], repeat: int) -> list[tuple[float, float]]:
+    """(fastest, median) wall time of each command over ``repeat`` fresh runs (output
+    discarded). The commands take turns, so a change in the machine's load falls on all of
+    them alike; the fastest run is the one least disturbed by other jobs."""
+    times: list[list[float]] = [[] for _ in cmds]
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
-        times.append(time.perf_counter() - t0)
-    return min(times), statistics.median(times)
+        for cmd, t in zip(cmds, times, strict=True):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+            t.append(time.perf_counter() - t0)
+    return [(min(t), statistics.median(t)) for t in times]
 
 
 def main() -> None:
@@ -61,7 +63,8 @@ def main() -> None:
         cases += [(f"vt {c.name} --help", [*vt, c.name, "--help"]) for c in COMMANDS]
         for sub in (("convert", "ycbusr"), ("convert", "mcap"), ("train", "dqn")):
             cases.append((f"vt {' '.join(sub)} --help", [*vt, *sub, "--help"]))
-        rows = [(label, _time(cmd, args.repeat)) for label, cmd in cases]
+        timed = _time([cmd for _, cmd in cases], args.repeat)
+        rows = [(label, t) for (label, _), t in zip(cases, timed, strict=True)]
     base = rows[0][1][0]
     width = max(len(label) for label, _ in rows)
     print(f"start-up, {args.repeat} runs each ({' '.join(vt)}):")
