@@ -10,25 +10,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from vtdata.errors import VtError
-
+from .options import parse_ints, parse_optional_names
 from .progress import progress_bar
-
-
-def _ints(text: str, option: str) -> tuple[int, ...]:
-    try:
-        values = tuple(int(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise VtError(f"{option} {text!r}: expected comma-separated integers, e.g. 1,2,5") from None
-    if not values or min(values) < 1:
-        raise VtError(f"{option} {text!r}: expected positive integers, e.g. 1,2,5")
-    return values
-
-
-def _names(text: str | None) -> tuple[str, ...] | None:
-    if text is None:
-        return None
-    return tuple(v.strip() for v in text.split(",") if v.strip())
 
 
 def _threads(n: int) -> None:
@@ -78,7 +61,7 @@ def train_location_cmd(
         batch_size=batch_size,
         lr=lr,
         grid_px=grid_px,
-        test_objects=_names(test_objects) or (),
+        test_objects=parse_optional_names(test_objects) or (),
         seed=seed,
         device=device,
     )
@@ -152,9 +135,9 @@ def transitions_cmd(
         policy=policy,
         epsilon=epsilon,
         n_poses=poses,
-        n_explorations=_ints(explorations, "--explorations"),
+        n_explorations=parse_ints(explorations, "--explorations", positive=True),
         budget=budget,
-        affordances=_names(affordances),
+        affordances=parse_optional_names(affordances),
         seed=seed,
     )
     with progress_bar("transitions", "episodes") as progress:
@@ -299,11 +282,11 @@ def eval_policy_cmd(
 
     _threads(threads)
     cfg = PolicyEvalConfig(
-        explorations=_ints(explorations, "--explorations"),
-        rl_explorations=_ints(rl_explorations, "--rl-explorations"),
+        explorations=parse_ints(explorations, "--explorations", positive=True),
+        rl_explorations=parse_ints(rl_explorations, "--rl-explorations", positive=True),
         n_poses=poses,
         budget=budget,
-        affordances=_names(affordances) or (),
+        affordances=parse_optional_names(affordances) or (),
         seed=seed,
     )
     with progress_bar("eval-policy", "attempts") as progress:

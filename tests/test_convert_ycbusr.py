@@ -16,6 +16,7 @@ from tests.convert_support import assert_bad_input, run_vt
 from vtdata.convert.ycbusr import YcbusrLayout, convert_ycbusr, write_raw_ycbusr
 from vtdata.errors import VtDataError
 from vtdata.sim import simulate
+from vtdata.splits import make_splits
 from vtdata.store import file_sha256, load_dataset
 
 HEADER = ["image", "object", "config", "u", "v", "success", "fx", "fy", "fz", "tx", "ty", "tz"]
@@ -315,8 +316,6 @@ def test_per_object_numbering_scopes_each_configuration_to_its_object(
     np.testing.assert_allclose(ds.point[:, 1], [1.5, 3.5, 5.5, 7.5, 9.5, 11.5])
     assert ds.provenance["config_names_scoped_to_object"] == ["c0", "c1"]
     # the seen split holds out configurations: T/c0 and L/c0 are two of them
-    from vtdata.splits import make_splits
-
     doc = make_splits(ds, n_folds=5, seed=0, dataset_sha256="0" * 64, settings=["seen"])
     held_out = sorted(c for f in doc["settings"]["seen"] for c in f["test_configs"])
     assert held_out == sorted(ds.config_names)
