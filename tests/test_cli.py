@@ -40,7 +40,7 @@ print("\\nPROBE " + json.dumps({"code": code, "modules": sorted(sys.modules)}))
 
 def _start(*args: str) -> tuple[int, str, set[str]]:
     """Run ``vt ARGS`` in a fresh interpreter: (exit code, stdout, top-level modules imported)."""
-    env = {**os.environ, "COLUMNS": "200", "NO_COLOR": "1"}
+    env = {**os.environ, "COLUMNS": "200", "NO_COLOR": "1", "PYTHONIOENCODING": "utf-8"}
     proc = subprocess.run(
         [sys.executable, "-c", _PROBE, json.dumps(args)],
         capture_output=True,

@@ -6,5 +6,6 @@
   (slicing streams by trial), :mod:`~vtdata.convert.ros2_messages` (message definitions and
   decoding) and :mod:`~vtdata.convert.ros2_layout` (topics and defaults);
 * :mod:`vtdata.convert.calibration`: XELA counts to newtons;
-* :mod:`vtdata.convert.imaging`: resizing, point and angle scaling, area preimages.
+* :mod:`vtdata.convert.imaging`: the image rule both converters share (centred square crop or
+  stretch, then area resize), point and angle mapping, area preimages.
 """
