@@ -8,10 +8,10 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from vtmodels.evaluate import score_reference_to_file, score_to_file
-from vtmodels.reference import REFERENCES
+from .options import parse_ints
 
-from .evaluate import parse_ints
+# vtmodels.reference.REFERENCES, spelt here so that `vt score --help` imports no torch
+REFERENCE_NAMES = ("chance", "centroid", "oracle")
 
 
 def score(
@@ -45,7 +45,9 @@ def score(
     ),
 ) -> None:
     """Score a run: AUROC per affordance and k from the map value at each query's point."""
-    if str(run) in REFERENCES and not run.exists():
+    from vtmodels.evaluate import score_reference_to_file, score_to_file
+
+    if str(run) in REFERENCE_NAMES and not run.exists():
         path = score_reference_to_file(
             str(run),
             data,

@@ -8,7 +8,10 @@ a folder holding ``samples.csv``, one row per grasp, and the image files the row
     images/00000.png,T,T/w2,161.5,90.25,0.0,1,0.41,-0.12,-3.9,0.012,0.004,-0.001
 
 * ``image``: path relative to the folder (PNG, JPEG, anything OpenCV reads; any size);
-* ``object``, ``config``: names; a configuration belongs to one object;
+* ``object``, ``config``: names; a configuration is scoped to its object, so releases that
+  number configurations per object (``c0``, ``c1`` under every object) convert as they are: a
+  configuration name used under several objects is stored as ``object/config`` (``T/c0``,
+  ``L/c0``), a name used under one object is stored unchanged;
 * ``u``, ``v``: the grasp point in the raw image's pixels (u = column, v = row, pixel centres at
   integers, the OpenCV convention);
 * ``angle``: optional, rad in the image frame (suction grasps have no closing axis: 0 when the
@@ -16,9 +19,11 @@ a folder holding ``samples.csv``, one row per grasp, and the image files the row
 * ``success``: 1/0 (also true/false, yes/no);
 * ``fx fy fz`` [N], ``tx ty tz`` [N·m]: the tared wrench.
 
-``--columns MAP.toml`` renames columns for other layouts (see :class:`YcbusrLayout`). Images are
-resized to 88x88 with OpenCV's area interpolation and points scaled with them
-(:mod:`vtdata.convert.imaging`).
+``--columns MAP.toml`` renames columns for other layouts (see :class:`YcbusrLayout`). Images
+become 88x88 by the converters' one image rule (:mod:`vtdata.convert.imaging`): by default the
+largest centred square is cut out and area-resized, points mapped with it (a point outside the
+square is a bad row); ``image_fit="stretch"`` resizes the whole image instead, points and angles
+scaled per axis.
 """
 
 from __future__ import annotations
@@ -41,7 +46,17 @@ import numpy as np
 from vtdata import __version__
 from vtdata import schema as S
 from vtdata.atomic import atomic_path
-from vtdata.convert.imaging import area_preimage, resize_area, scale_angle, scale_points
+from vtdata.convert.imaging import (
+    DEFAULT_IMAGE_FIT,
+    area_preimage,
+    check_fit,
+    image_window,
+    sample_angle,
+    sample_image,
+    sample_points,
+    scale_angle,
+    scale_points,
+)
 from vtdata.convert.report import BadRecords, ConvertReport, write_and_report
 from vtdata.convert.samples import SampleCollector
 from vtdata.convert.toml_maps import check_keys, read_toml, string_table
@@ -192,7 +207,13 @@ def _number(value: str) -> float | None:
 
 
 def _parse_row(
-    row: _Row, raw_dir: Path, csv_path: Path, layout: YcbusrLayout, has_angle: bool, size: int
+    row: _Row,
+    raw_dir: Path,
+    csv_path: Path,
+    layout: YcbusrLayout,
+    has_angle: bool,
+    size: int,
+    fit: str,
 ) -> _Parsed:
     """Validate and convert one row (runs in a worker thread: no shared state)."""
     where = f"{csv_path} line {row.line}"
@@ -260,7 +281,15 @@ def _parse_row(
             error=f"{where}: point (u={point[0]}, v={point[1]}) lies outside the image"
             f" {image_path.name} ({w}x{h} px)",
         )
-    rgb = cv2.cvtColor(resize_area(bgr, (size, size)), cv2.COLOR_BGR2RGB)
+    window = image_window(w, h, fit)
+    if not window.contains(point[0], point[1]):
+        return _Parsed(
+            row.line,
+            error=f"{where}: point (u={point[0]}, v={point[1]}) lies outside the centred square"
+            f" ({window.describe()}) of the image {image_path.name} ({w}x{h} px):"
+            " --image-fit stretch keeps the whole image",
+        )
+    rgb = cv2.cvtColor(sample_image(bgr, window, size), cv2.COLOR_BGR2RGB)
     return _Parsed(
         row.line,
         image_name=image_name,
@@ -269,11 +298,40 @@ def _parse_row(
         image=rgb,
         object_name=object_name,
         config_name=config_name,
-        point=scale_points(point, (h, w), (size, size)),
-        angle=float(scale_angle(np.array(angle), (h, w), (size, size))),
+        point=sample_points(point, window, size),
+        angle=float(sample_angle(angle, window, size)),
         success=success,
         ft=ft,
     )
+
+
+def _config_names(
+    rows: list[_Row], layout: YcbusrLayout, csv_path: Path
+) -> dict[tuple[str, str], str]:
+    """The stored name of every (object, configuration) of the table: ``config`` when no other
+    object uses that name, else ``object/config``. Two pairs that would get the same stored name
+    are an error naming both lines."""
+    objects: dict[str, set[str]] = {}
+    first_line: dict[tuple[str, str], int] = {}
+    for r in rows:
+        o = (r.values.get(layout.source("object")) or "").strip()
+        c = (r.values.get(layout.source("config")) or "").strip()
+        if o and c:
+            objects.setdefault(c, set()).add(o)
+            first_line.setdefault((o, c), r.line)
+    stored: dict[tuple[str, str], str] = {}
+    owner: dict[str, tuple[str, str]] = {}
+    for o, c in first_line:
+        name = f"{o}/{c}" if len(objects[c]) > 1 else c
+        other = owner.setdefault(name, (o, c))
+        if other != (o, c):
+            raise VtDataError(
+                f"{csv_path}: configuration {c!r} of object {o!r} (line {first_line[(o, c)]})"
+                f" and configuration {other[1]!r} of object {other[0]!r} (line"
+                f" {first_line[other]}) would both be stored as {name!r}: rename one of them"
+            )
+        stored[(o, c)] = name
+    return stored
 
 
 def _read_table(csv_path: Path, layout: YcbusrLayout) -> tuple[list[_Row], bool]:
@@ -313,6 +371,7 @@ def convert_ycbusr(
     *,
     name: str | None = None,
     image_size: int = S.IMAGE_SIZE,
+    image_fit: str = DEFAULT_IMAGE_FIT,
     workers: int | None = None,
 ) -> ConvertReport:
     """Convert a YCBUSR raw folder to a vt dataset file at ``out`` (written atomically).
@@ -322,20 +381,23 @@ def convert_ycbusr(
     line, or with ``skip_bad`` is counted and reported. The dataset has ``source="ycbusr"``,
     action grasp, outcome = success, tactile NaN, pose unknown, and provenance holding the
     converter's arguments and the sha256 of the table and of every image.
-    ``progress(done, total)`` is called per row. ``workers`` threads decode images (default:
-    up to 4).
+    ``image_fit`` is the image rule of :mod:`vtdata.convert.imaging` (``crop``: the centred
+    square, ``stretch``: the whole image). ``progress(done, total)`` is called per row.
+    ``workers`` threads decode images (default: up to 4).
     """
     t0 = time.perf_counter()
     raw_dir = Path(raw_dir)
     out = Path(out)
     if not raw_dir.is_dir():
         raise VtDataError(f"{raw_dir}: not a folder: expected the YCBUSR release folder")
+    check_fit(image_fit)
     layout = columns if isinstance(columns, YcbusrLayout) else YcbusrLayout(columns=columns or {})
     check_keys("--columns", layout.columns, COLUMNS, "the column map")
     csv_path = raw_dir / layout.csv_name
     rows, has_angle = _read_table(csv_path, layout)
     if not rows:
         raise VtDataError(f"{csv_path}: the table has no rows")
+    config_names = _config_names(rows, layout, csv_path)
 
     bad = BadRecords(skip_bad)
     collector = SampleCollector(image_size=image_size)
@@ -345,7 +407,7 @@ def convert_ycbusr(
     nan_tactile = np.full((S.N_TACTILE_FRAMES, S.TACTILE_DIM), np.nan, dtype=np.float32)
 
     def parse(r: _Row) -> _Parsed:
-        return _parse_row(r, raw_dir, csv_path, layout, has_angle, image_size)
+        return _parse_row(r, raw_dir, csv_path, layout, has_angle, image_size, image_fit)
 
     with ThreadPoolExecutor(max_workers=n_workers) as pool:
         # Bounded look-ahead keeps memory flat; results come back in row order.
@@ -362,27 +424,20 @@ def convert_ycbusr(
             if p.error is not None:
                 bad.reject(p.error)
             else:
-                owner = collector.config_conflict(p.object_name, p.config_name)
-                if owner is not None:
-                    bad.reject(
-                        f"{csv_path} line {p.line}: configuration {p.config_name!r} belongs to"
-                        f" object {owner!r} on an earlier line, not {p.object_name!r}"
-                    )
-                else:
-                    assert p.image is not None and p.point is not None and p.ft is not None
-                    inputs[p.image_name] = p.sha256
-                    n_bytes += p.n_bytes
-                    collector.add(
-                        image=p.image,
-                        object_name=p.object_name,
-                        config_name=p.config_name,
-                        action=S.ACTION_GRASP,
-                        point=p.point,
-                        angle=p.angle,
-                        outcome=p.success,
-                        ft=p.ft,
-                        tactile=nan_tactile,
-                    )
+                assert p.image is not None and p.point is not None and p.ft is not None
+                inputs[p.image_name] = p.sha256
+                n_bytes += p.n_bytes
+                collector.add(
+                    image=p.image,
+                    object_name=p.object_name,
+                    config_name=config_names[(p.object_name, p.config_name)],
+                    action=S.ACTION_GRASP,
+                    point=p.point,
+                    angle=p.angle,
+                    outcome=p.success,
+                    ft=p.ft,
+                    tactile=nan_tactile,
+                )
             if progress is not None:
                 progress(done, len(rows))
     if collector.n_samples == 0:
@@ -396,8 +451,12 @@ def convert_ycbusr(
             "columns": dict(layout.columns),
             "skip_bad": skip_bad,
             "image_size": image_size,
+            "image_fit": image_fit,
         },
         "angle_column": has_angle,
+        "config_names_scoped_to_object": sorted(
+            {c for (o, c), name in config_names.items() if name != c}
+        ),
         "n_rows": len(rows),
     }
     ds = collector.to_dataset(name or raw_dir.resolve().name or "ycbusr", "ycbusr", provenance)
