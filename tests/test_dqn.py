@@ -298,7 +298,8 @@ def test_offline_dqn_beats_random_in_the_built_in_simulator(
     """sim-vtgp grasps, state T (regions + tactile), logged by the random policy: the DQN trained
     offline from that file succeeds more often, within the 5-attempt budget, than the policy that
     logged it, by more than two standard errors of the difference over 300 fresh episodes
-    (measured: 31.0 % against 20.7 %, 10.3 points, 2.9 standard errors)."""
+    (measured with the fixed closing axis: 37.3 % against 24.0 %, 3.6 standard errors, from 40
+    logged poses per configuration; 20 poses were too few: 26.7 % against 24.0 %)."""
     from vtdata.sim import Simulator
     from vtmodels.transitions import location_source
 
@@ -311,7 +312,7 @@ def test_offline_dqn_beats_random_in_the_built_in_simulator(
         env,
         tmp_path,
         ["I/w0", "T/w4", "X/w2"],
-        n_poses=20,
+        n_poses=40,
         n_updates=1500,
         n_location_classes=6,
     )
