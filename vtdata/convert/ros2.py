@@ -49,8 +49,7 @@ from typing import Any
 
 import yaml
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, make_reader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Schema
 from mcap.summary import Summary
 from mcap_ros2.decoder import DecoderFactory
 
@@ -59,7 +58,15 @@ from vtdata import schema as S
 from vtdata.convert import ros2_messages as M
 from vtdata.convert.calibration import XelaCalibration, load_calibration
 from vtdata.convert.report import BadRecords, ConvertReport, write_and_report
-from vtdata.convert.ros2_align import Aligner, AlignSettings, Frame, Lazy, crop_resize, parse_event
+from vtdata.convert.ros2_align import (
+    Aligner,
+    AlignSettings,
+    Frame,
+    Gap,
+    Lazy,
+    crop_resize,
+    parse_event,
+)
 from vtdata.convert.ros2_layout import (
     CAMERA_TOPIC,
     COMPRESSED_CAMERA_TOPIC,
@@ -75,6 +82,7 @@ from vtdata.convert.ros2_layout import (
     LogLayout,
     centred_square,
 )
+from vtdata.convert.ros2_reader import BadChunk, Batch, McapFile
 from vtdata.convert.ros2_writer import write_mcap_logs
 from vtdata.convert.samples import SampleCollector
 from vtdata.errors import VtDataError
@@ -115,23 +123,25 @@ def _intake(
     kind: str,
     schema: Schema | None,
     channel: Channel,
-    data: bytes,
+    payload: memoryview,
     t: int,
     where: str,
     cfg: AlignSettings,
 ) -> None:
     """Hand one message to the aligner: events parsed now, camera frames cropped and resized
-    now (raw frames are large), F/T and tactile messages kept undecoded until needed."""
+    now (raw frames are large), F/T and tactile messages kept undecoded until needed (as a copy:
+    a view would keep its whole chunk in memory)."""
+    data = bytes(payload)
     if kind == "events":
         try:
             msg = None
             if channel.message_encoding != "json":
                 msg = decoders.get(schema, channel)(data)
-            payload = M.event_payload(msg, data, channel.message_encoding)
+            event = M.event_payload(msg, data, channel.message_encoding)
         except (ValueError, AttributeError, TypeError, IndexError, struct.error) as e:
             aligner.bad.reject(f"{where}: {e}")
             return
-        parsed = parse_event(payload, where, t)
+        parsed = parse_event(event, where, t)
         if isinstance(parsed, str):
             aligner.bad.reject(parsed)
             return
@@ -251,19 +261,22 @@ def _select_channels(channels: Mapping[int, Channel], layout: LogLayout) -> _Cha
     return sel
 
 
+_Item = tuple[Schema | None, Channel, int, memoryview]  # schema, channel, log time, payload
+
+
 def _reordered(
-    messages: Iterator[tuple[Schema | None, Channel, Message]],
+    messages: Iterator[_Item],
     slack_ns: int,
-    on_late: Callable[[tuple[Schema | None, Channel, Message], int], None],
-) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    on_late: Callable[[_Item, int], None],
+) -> Iterator[_Item]:
     """``messages`` in log-time order, sorted within a window of ``slack_ns``: a message is
     passed on once one ``slack_ns`` newer has arrived. A message older than one already passed
     on goes to ``on_late(message, newest log time)`` instead (which may raise)."""
-    heap: list[tuple[int, int, tuple[Schema | None, Channel, Message]]] = []
+    heap: list[tuple[int, int, _Item]] = []
     newest = -(2**63)
     released = -(2**63)
     for seq, item in enumerate(messages):
-        t = item[2].log_time
+        t = item[2]
         if t < released:
             on_late(item, newest)
             continue
@@ -332,7 +345,8 @@ class _Decoders:
 @dataclass(frozen=True)
 class _FilePlan:
     """What a file's summary says: the wanted channels, their message count and start time.
-    ``n_messages`` is None when the file has no summary statistics."""
+    ``n_messages`` is None when the file has no summary statistics. ``summary_damage`` says why
+    a damaged summary was set aside (``skip_bad`` only)."""
 
     file: _LogFile
     summary: Summary | None
@@ -340,16 +354,21 @@ class _FilePlan:
     schemas: dict[str, str]
     n_messages: int | None
     start_time: int
+    summary_damage: str | None = None
 
 
-def _plan_file(lf: _LogFile, layout: LogLayout) -> _FilePlan:
+def _plan_file(lf: _LogFile, layout: LogLayout, skip_bad: bool) -> _FilePlan:
     with open(lf.path, "rb") as f:
-        try:
-            summary = make_reader(f).get_summary()
-        except (McapError, struct.error, ValueError, EOFError) as e:
-            raise VtDataError(f"{lf.path}: corrupt MCAP summary ({e})") from None
+        mf = McapFile(lf.path, f, drop_bad_summary=True)
+    if mf.summary_damage is not None and not skip_bad:
+        raise VtDataError(
+            f"{mf.summary_damage}: the file is damaged (or pass --skip-bad to read it without"
+            " its summary)"
+        )
+    summary = mf.summary
+    damage = mf.summary_damage
     if summary is None:
-        return _FilePlan(lf, None, {}, {}, None, 0)
+        return _FilePlan(lf, None, {}, {}, None, 0, damage)
     sel = _select_channels(summary.channels, layout)
     schemas: dict[str, str] = {}
     for cid, kind in sel.by_id.items():
@@ -407,6 +426,10 @@ class _Pass:
     merge_all: bool
     n_messages: int = 0
     done_bytes: int = 0
+    _seen: int = -(2**63)  # newest log time read so far, in file order
+    _open_gap: Gap | None = None  # a damaged chunk's gap, open until the next message
+    _file_found: dict[str, str] = field(default_factory=dict)
+    _kinds: dict[int, str | None] = field(default_factory=dict)
 
     def run(self, plans: list[_FilePlan]) -> None:
         for plan in plans:
@@ -416,60 +439,88 @@ class _Pass:
         if self.progress is not None:
             self.progress(self.total, self.total)
 
-    def _ordered(
-        self, f: Any, plan: _FilePlan, topics: list[str] | None
-    ) -> Iterator[tuple[Schema | None, Channel, Message]]:
-        summary = plan.summary
-        indexed = summary is not None and bool(summary.chunk_indexes)
-        if summary is not None and indexed and (self.merge_all or _chunks_overlap(summary)):
-            return make_reader(f).iter_messages(topics=topics, log_time_order=True)
-        # File order through the stream reader: it decompresses one chunk at a time. (The
-        # seeking reader's file-order mode queues every chunk before the first message, so it
-        # would hold the whole file.)
-        stream = NonSeekingReader(f).iter_messages(topics=topics, log_time_order=False)
+    def _messages(
+        self, mf: McapFile, source: Iterator[Batch | BadChunk], merged: bool
+    ) -> Iterator[_Item]:
+        """The wanted messages of one file, as (schema, channel, log time, payload). A damaged
+        chunk is a bad record; with ``skip_bad`` its time range becomes a gap in the aligner,
+        and the trials that needed messages from it are skipped."""
+        slack = self.cfg.reorder_ns
+        kinds = self._kinds
+        for item in source:
+            if isinstance(item, BadChunk):
+                where = f"{mf.path}: chunk at offset {item.offset}"
+                lost = "; the records after it cannot be followed" if item.rest_lost else ""
+                self.aligner.bad.reject(f"{where}: {item.reason}{lost}")
+                if merged and item.start_time is not None and item.end_time is not None:
+                    self.aligner.add_gap(item.start_time, item.end_time, where)
+                else:  # file order: from the newest message before it to the next one after
+                    self._open_gap = self.aligner.add_gap(self._seen - slack, None, where)
+                continue
+            channels = mf.channels
+            for cid, t, data in zip(item.channel_ids, item.log_times, item.data, strict=True):
+                if self._open_gap is not None and t + slack >= self._open_gap.lo:
+                    self._open_gap.hi = t + slack
+                    self._open_gap = None
+                if t > self._seen:
+                    self._seen = t
+                kind = kinds.get(cid, "")
+                if kind is None:
+                    continue
+                channel = channels[cid]
+                if kind == "":
+                    kinds[cid] = kind = self._new_channel(mf, channel)
+                    if kind is None:
+                        continue
+                yield mf.schemas.get(channel.schema_id), channel, t, data
 
-        def late(item: tuple[Schema | None, Channel, Message], newest: int) -> None:
-            if indexed:  # the chunks follow in time but their messages do not: merge instead
-                raise _NeedsMerge(f"{plan.file.path}: {item[1].topic}")
-            t = item[2].log_time
-            self.aligner.bad.reject(
-                f"{plan.file.path}: {item[1].topic} at log time {t}: logged"
-                f" {(newest - t) / NS:.3f} s after newer messages (out of order by more than"
-                f" {REORDER_SLACK_S} s)"
-            )
-
-        return _reordered(stream, self.cfg.reorder_ns, late)
+    def _new_channel(self, mf: McapFile, channel: Channel) -> str | None:
+        kind = _kind_of(channel.topic, self.cfg.layout, self._file_found)
+        if kind == "tactile" and self.cfg.calibration is None:
+            return None  # --no-tactile: the topic is not read at all
+        if kind is not None:
+            self._file_found.setdefault(kind, channel.topic)
+            self.found.setdefault(kind, channel.topic)
+            schema = mf.schemas.get(channel.schema_id)
+            self.schemas_used.setdefault(kind, schema.name if schema else channel.message_encoding)
+        return kind
 
     def _stream(self, plan: _FilePlan) -> None:
         """Feed one file's wanted messages to the aligner."""
         cfg = self.cfg
-        layout = cfg.layout
         path = plan.file.path
-        file_found: dict[str, str] = {}
-        kinds: dict[int, str | None] = {}
-        skip_tactile = cfg.calibration is None  # --no-tactile: the topic is not read at all
-        topics = None
-        if plan.summary is not None:
-            wanted = {t for k, t in plan.found.items() if not (k == "tactile" and skip_tactile)}
-            topics = sorted(wanted)
+        if plan.summary_damage is not None:
+            self.aligner.bad.reject(f"{plan.summary_damage}: read without it")
+        self._file_found = {}
+        self._kinds = {}
         first = True
         n = 0
         with open(path, "rb") as f:
             try:
-                for schema, channel, message in self._ordered(f, plan, topics):
-                    if channel.id not in kinds:
-                        kind = _kind_of(channel.topic, layout, file_found)
-                        kinds[channel.id] = kind
-                        if kind is not None:
-                            file_found.setdefault(kind, channel.topic)
-                            self.found.setdefault(kind, channel.topic)
-                            self.schemas_used.setdefault(
-                                kind, schema.name if schema else channel.message_encoding
-                            )
-                    kind = kinds[channel.id]
-                    if kind is None or (kind == "tactile" and skip_tactile):
-                        continue
-                    t = int(message.log_time)
+                mf = McapFile(path, f, drop_bad_summary=True)
+                if plan.summary_damage is not None:
+                    mf.summary = None
+                summary = mf.summary
+                indexed = summary is not None and bool(summary.chunk_indexes)
+                merged = (
+                    summary is not None and indexed and (self.merge_all or _chunks_overlap(summary))
+                )
+                source = mf.merged() if merged else mf.file_order()
+                messages = self._messages(mf, source, merged)
+                if not merged:
+
+                    def late(item: _Item, newest: int) -> None:
+                        if indexed:  # chunks follow in time, their messages do not: merge
+                            raise _NeedsMerge(f"{path}: {item[1].topic}")
+                        t = item[2]
+                        self.aligner.bad.reject(
+                            f"{path}: {item[1].topic} at log time {t}: logged"
+                            f" {(newest - t) / NS:.3f} s after newer messages (out of order by"
+                            f" more than {REORDER_SLACK_S} s)"
+                        )
+
+                    messages = _reordered(messages, cfg.reorder_ns, late)
+                for schema, channel, t, data in messages:
                     if first:
                         first = False
                         if self.aligner.now > t:  # an earlier recording: a break in time
@@ -478,10 +529,10 @@ class _Pass:
                     _intake(
                         self.aligner,
                         self.decoders,
-                        kind,
+                        self._kinds[channel.id] or "",
                         schema,
                         channel,
-                        message.data,
+                        data,
                         t,
                         where,
                         cfg,
@@ -490,6 +541,10 @@ class _Pass:
                     if self.progress is not None and n % 256 == 0:
                         done = self.n_messages + n if self.planned else self.done_bytes + f.tell()
                         self.progress(min(self.total, done), self.total)
+                if mf.outside_damage is not None:
+                    self.aligner.bad.reject(mf.outside_damage)
+                if mf.data_crc == "absent" and not mf.chunk_crcs_all:
+                    log.warning("%s carries no CRCs: damage in it cannot be detected", path)
             except (VtDataError, _NeedsMerge):
                 raise
             except (McapError, struct.error, EOFError, ValueError) as e:
@@ -559,7 +614,7 @@ def convert_mcap(
         max_image_age_ns=round(max_image_age_s * NS),
         reorder_ns=round(REORDER_SLACK_S * NS),
     )
-    plans = [_plan_file(lf, layout) for lf in files]
+    plans = [_plan_file(lf, layout, skip_bad) for lf in files]
     planned = all(p.n_messages is not None for p in plans)
     found: dict[str, str] = {}
     schemas: dict[str, str] = {}

@@ -209,6 +209,16 @@ class Frame:
     error: str | None = None
 
 
+@dataclass
+class Gap:
+    """Log times ``[lo, hi]`` (ns) whose messages were lost in a damaged chunk (``hi`` None:
+    not known yet, up to the end)."""
+
+    lo: int
+    hi: int | None
+    where: str
+
+
 @dataclass(frozen=True)
 class AlignSettings:
     layout: LogLayout
@@ -232,6 +242,7 @@ class Aligner:
         default_factory=lambda: {k: _Buffer() for k in ("image", "ft", "tactile")}
     )
     pending: list[Event] = field(default_factory=list)
+    gaps: list[Gap] = field(default_factory=list)
     now: int = -(2**62)
     n_events: int = 0
 
@@ -248,6 +259,13 @@ class Aligner:
             return
         buf.add(t, item)
         self._advance(t)
+
+    def add_gap(self, lo: int, hi: int | None, where: str) -> Gap:
+        """Messages from ``lo`` to ``hi`` are lost: a trial that needs any of them is a bad
+        record (its sample would silently differ)."""
+        gap = Gap(lo, hi, where)
+        self.gaps.append(gap)
+        return gap
 
     def add_event(self, t: int, event: Event) -> None:
         self.n_events += 1
@@ -277,6 +295,7 @@ class Aligner:
         self.finish()
         for k in self.buffers:
             self.buffers[k] = _Buffer()
+        self.gaps = []
         self.now = -(2**62)
 
     # -- slicing one trial
@@ -286,6 +305,13 @@ class Aligner:
         return np.stack([buf.items[j].get() for j in idx])
 
     def _resolve(self, e: Event) -> None:
+        cfg = self.cfg
+        lo = e.t_contact - max(cfg.max_image_age_ns, cfg.pre_contact_ns, cfg.tolerance_ns)
+        hi = e.t_end + cfg.tolerance_ns
+        for gap in self.gaps:
+            if gap.lo <= hi and (gap.hi is None or lo <= gap.hi):
+                self.bad.reject(f"{e.where}: needs messages lost in the damaged {gap.where}")
+                return
         try:
             sample = self._slice(e)
         except _TrialError as err:

@@ -81,6 +81,8 @@ def _zero_mean_integer_noise(rng: np.random.Generator, n: int, dim: int) -> np.n
     return noise
 
 
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
+
 FT_PERIOD_NS = round(NS / FT_HZ)
 TACTILE_PERIOD_NS = round(NS / TACTILE_HZ)
 CAMERA_PERIOD_NS = NS / CAMERA_HZ
@@ -112,8 +114,12 @@ class _Recording:
         calib: XelaCalibration,
         rng: np.random.Generator,
         n_view: int,
+        compression: CompressionType,
     ) -> _Recording:
-        w = McapWriter(f, chunk_size=4 << 20, compression=CompressionType.ZSTD)
+        # every CRC the format has (chunks, summary, data section), as ros2 bag writes them
+        w = McapWriter(
+            f, chunk_size=4 << 20, compression=compression, enable_crcs=True, enable_data_crcs=True
+        )
         w.start(profile="ros2", library=f"vt {__version__}")
         channels: dict[str, int] = {}
         defs = [
@@ -315,6 +321,7 @@ def write_mcap_logs(
     *,
     idle_s: float = 0.0,
     calibration: XelaCalibration | None = None,
+    compression: str = "zstd",
 ) -> list[Path]:
     """Write ``ds`` as ROS 2 MCAP logs in ``out_dir``, ``trials_per_file`` trials per file.
 
@@ -322,13 +329,18 @@ def write_mcap_logs(
     the viewpoint before each trial, with the camera streaming (a longer log for the same
     trials). Tactile counts use ``calibration`` (default: the packaged nominal one); a dataset
     without tactile data (all NaN) gets no tactile topic. Every file is written to a temporary
-    name and renamed when complete. Returns the files in time order.
+    name and renamed when complete. ``compression`` is the chunk compression: ``"zstd"``, or
+    ``"none"`` (what ``ros2 bag record`` writes by default). Returns the files in time order.
     """
     out_dir = Path(out_dir)
     if trials_per_file < 1:
         raise VtDataError(f"trials_per_file is {trials_per_file}, expected at least 1")
     if idle_s < 0:
         raise VtDataError(f"idle_s is {idle_s}, expected >= 0 seconds")
+    if compression not in _COMPRESSION:
+        raise VtDataError(
+            f"compression is {compression!r}, expected one of {', '.join(_COMPRESSION)}"
+        )
     if not np.isfinite(ds.ft).all():
         raise VtDataError(
             f"dataset {ds.name!r}: some samples have no F/T reading; an MCAP log needs one per"
@@ -358,7 +370,7 @@ def write_mcap_logs(
     for k in range(n_files):
         path = out_dir / f"{stem}_{k:04d}.mcap"
         with atomic_path(path) as tmp, tmp.open("wb") as f:
-            rec = _Recording.open(f, with_tactile, calib, rng, n_view)
+            rec = _Recording.open(f, with_tactile, calib, rng, n_view, _COMPRESSION[compression])
             first = k * trials_per_file
             for i in range(first, min(ds.n_samples, first + trials_per_file)):
                 t = rec.write_trial(ds, i, t, ds.object_names[obj[i]], cam_points[i])

@@ -1,0 +1,472 @@
+"""Reading MCAP files record by record, checking every CRC the file carries.
+
+The MCAP format (mcap.dev/spec) stores three checksums, all CRC-32 (zlib):
+
+* per **Chunk**, over its uncompressed records (``uncompressed_crc``; 0 = not computed);
+* for the **data section**, in the DataEnd record, over every byte from the file's start up to
+  DataEnd (``data_section_crc``; 0 = not computed);
+* for the **summary section**, in the Footer, over the summary and the footer's first fields
+  (``summary_crc``; 0 = not computed).
+
+The ``mcap`` package checks none of them unless asked, and reports what it finds as exceptions
+of many kinds without the offset. This reader checks all three, parses strictly (a record that
+runs past its container, an opcode the format does not have, a chunk whose sizes do not add up),
+and reports each damaged chunk as a :class:`BadChunk` naming its offset and what was wrong, so
+that the converter can stop with one line or skip exactly the trials the chunk touched.
+
+Messages come back per chunk as a :class:`Batch` (plain lists, the payloads as memoryviews into
+the decompressed chunk), in file order (:meth:`McapFile.file_order`) or merged by log time over
+the chunk index (:meth:`McapFile.merged`, for files whose chunks overlap in time).
+"""
+
+from __future__ import annotations
+
+import heapq
+import struct
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+import zstandard
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, ChunkIndex, Schema
+from mcap.summary import Summary
+
+from vtdata.errors import VtDataError
+
+try:  # optional in mcap too: only files with lz4 chunks need it
+    import lz4.frame as lz4_frame
+except ImportError:  # pragma: no cover - depends on the environment
+    lz4_frame = None
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_HEADER = 0x01
+OP_FOOTER = 0x02
+OP_SCHEMA = 0x03
+OP_CHANNEL = 0x04
+OP_MESSAGE = 0x05
+OP_CHUNK = 0x06
+OP_DATA_END = 0x0F
+KNOWN_OPCODES = frozenset(range(0x01, 0x10))  # Header .. DataEnd
+PRIVATE_OPCODES = 0x80  # and above: user records, skipped by the spec's rule
+FOOTER_RECORD = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
+MAX_CHUNK_BYTES = 4 << 30  # a chunk claiming more uncompressed bytes is damaged (mcap's limit)
+
+_HEAD = struct.Struct("<BQ")
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+class _Damage(Exception):
+    """A record that cannot be read: ``offset`` in the file, ``reason`` in words."""
+
+    def __init__(self, offset: int, reason: str) -> None:
+        super().__init__(reason)
+        self.offset = offset
+        self.reason = reason
+
+
+@dataclass
+class Batch:
+    """Messages of one chunk (or one unchunked message record), in the order given."""
+
+    offset: int  # the chunk's offset in the file
+    channel_ids: list[int] = field(default_factory=list)
+    log_times: list[int] = field(default_factory=list)
+    data: list[memoryview] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class BadChunk:
+    """A damaged chunk (or record): its messages are lost. ``start_time`` and ``end_time`` are
+    its log-time range from the (checked) chunk index, None when the index does not list it."""
+
+    offset: int
+    reason: str
+    start_time: int | None = None
+    end_time: int | None = None
+    rest_lost: bool = False  # the file's records cannot be followed past this one
+
+
+def _string(buf: bytes | memoryview, off: int, end: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(buf, off)
+    off += 4
+    if off + n > end:
+        raise ValueError("a string runs past its record")
+    return bytes(buf[off : off + n]).decode("utf-8"), off + n
+
+
+def _schema(buf: bytes | memoryview, off: int, end: int) -> Schema:
+    (sid,) = _U16.unpack_from(buf, off)
+    name, off = _string(buf, off + 2, end)
+    encoding, off = _string(buf, off, end)
+    (n,) = _U32.unpack_from(buf, off)
+    off += 4
+    if off + n > end:
+        raise ValueError("schema data runs past its record")
+    return Schema(id=sid, name=name, encoding=encoding, data=bytes(buf[off : off + n]))
+
+
+def _channel(buf: bytes | memoryview, off: int, end: int) -> Channel:
+    (cid,) = _U16.unpack_from(buf, off)
+    (schema_id,) = _U16.unpack_from(buf, off + 2)
+    topic, off = _string(buf, off + 4, end)
+    encoding, off = _string(buf, off, end)
+    (n,) = _U32.unpack_from(buf, off)
+    off += 4
+    stop = off + n
+    if stop > end:
+        raise ValueError("channel metadata runs past its record")
+    metadata = {}
+    while off < stop:
+        k, off = _string(buf, off, stop)
+        v, off = _string(buf, off, stop)
+        metadata[k] = v
+    return Channel(
+        id=cid, topic=topic, message_encoding=encoding, metadata=metadata, schema_id=schema_id
+    )
+
+
+class McapFile:
+    """One MCAP file open for reading, its footer and summary checked.
+
+    ``summary`` is None when the file has none (or, with ``drop_bad_summary``, when it is
+    damaged: ``summary_damage`` then says why). ``schemas`` and ``channels`` fill up as records
+    are read (in merged mode they start from the summary's).
+    """
+
+    def __init__(self, path: Path, f: IO[bytes], *, drop_bad_summary: bool = False) -> None:
+        self.path = path
+        self._f = f
+        f.seek(0, 2)
+        self.size = f.tell()
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.summary_damage: str | None = None
+        self.data_crc: str = "absent"  # "ok", "absent" (0 in the file) or "not checked"
+        self.chunk_crcs_all = True  # every chunk read carried its CRC
+        self.chunk_offsets: set[int] = set()
+        self.outside_damage: str | None = None  # see file_order
+        try:
+            self.summary = self._read_summary()
+        except _Damage as d:
+            if not drop_bad_summary:
+                raise self.error(d.offset, d.reason) from None
+            self.summary_damage = f"{path}: summary section at offset {d.offset}: {d.reason}"
+            self.summary = None
+
+    def error(self, offset: int, reason: str) -> VtDataError:
+        return VtDataError(f"{self.path}: offset {offset}: {reason}")
+
+    # -- footer and summary
+
+    def _read_summary(self) -> Summary | None:
+        f = self._f
+        footer_at = self.size - len(MAGIC) - FOOTER_RECORD
+        if footer_at < len(MAGIC):
+            raise _Damage(0, "too short to hold an MCAP footer")
+        f.seek(footer_at)
+        footer = f.read(FOOTER_RECORD)
+        op, length = _HEAD.unpack_from(footer, 0)
+        if op != OP_FOOTER or length != FOOTER_RECORD - 9:
+            raise _Damage(footer_at, "the footer record is damaged (wrong opcode or length)")
+        summary_start, _offsets_start, crc = struct.unpack_from("<QQI", footer, 9)
+        if summary_start != 0 and not (len(MAGIC) <= summary_start < footer_at):
+            raise _Damage(footer_at, f"the footer points the summary at {summary_start}, outside")
+        if crc != 0:
+            start = summary_start or footer_at
+            f.seek(start)
+            got = zlib.crc32(f.read(footer_at - start))
+            got = zlib.crc32(footer[: FOOTER_RECORD - 4], got)
+            if got != crc:
+                raise _Damage(
+                    start, f"summary CRC mismatch (stored {crc:#010x}, computed {got:#010x})"
+                )
+        if summary_start == 0:
+            return None
+        f.seek(0)
+        try:
+            summary = make_reader(f).get_summary()
+        except (McapError, struct.error, ValueError, EOFError, KeyError, UnicodeDecodeError) as e:
+            raise _Damage(summary_start, f"the summary section cannot be parsed ({e})") from None
+        if summary is not None:
+            for ci in summary.chunk_indexes:
+                if not (len(MAGIC) <= ci.chunk_start_offset < summary_start):
+                    raise _Damage(
+                        summary_start,
+                        f"the chunk index lists a chunk at {ci.chunk_start_offset}, outside the"
+                        " data section",
+                    )
+        return summary
+
+    # -- chunks
+
+    def _chunk(self, offset: int, body: bytes) -> Batch:
+        """The messages of the Chunk record at ``offset`` whose body (after opcode and length)
+        is ``body``; raises :class:`_Damage`."""
+        try:
+            _start, _end, size, crc, n = _CHUNK_HEAD.unpack_from(body, 0)
+            compression = bytes(body[32 : 32 + n]).decode("utf-8")
+            (n_records,) = _U64.unpack_from(body, 32 + n)
+        except (struct.error, UnicodeDecodeError):
+            raise _Damage(offset, "the chunk header is damaged") from None
+        first = 32 + n + 8
+        if first + n_records != len(body):
+            raise _Damage(
+                offset,
+                f"the chunk's sizes do not add up ({first + n_records} bytes of {len(body)})",
+            )
+        if size > MAX_CHUNK_BYTES:
+            raise _Damage(offset, f"the chunk claims {size} bytes uncompressed")
+        records = body[first:]
+        try:
+            if compression == "zstd":
+                data = zstandard.ZstdDecompressor().decompress(records, max_output_size=size)
+            elif compression == "lz4":
+                if lz4_frame is None:
+                    raise _Damage(offset, "the chunk is lz4-compressed: pip install lz4")
+                data = lz4_frame.decompress(records)
+            elif compression == "":
+                data = records
+            else:
+                raise _Damage(offset, f"unknown chunk compression {compression!r}")
+        except _Damage:
+            raise
+        except Exception as e:  # zstd and lz4 raise their own error types on damaged frames
+            raise _Damage(offset, f"{compression} decompression failed ({e})") from None
+        if len(data) != size:
+            raise _Damage(
+                offset, f"the chunk holds {len(data)} bytes uncompressed, its header says {size}"
+            )
+        if crc == 0:
+            self.chunk_crcs_all = False
+        else:
+            got = zlib.crc32(data)
+            if got != crc:
+                raise _Damage(
+                    offset, f"chunk CRC mismatch (stored {crc:#010x}, computed {got:#010x})"
+                )
+        return self._records(offset, data)
+
+    def _records(self, offset: int, data: bytes) -> Batch:
+        """Parse the records inside an uncompressed chunk."""
+        batch = Batch(offset)
+        ids, times, payloads = batch.channel_ids, batch.log_times, batch.data
+        view = memoryview(data)
+        n = len(data)
+        o = 0
+        head, message = _HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+        try:
+            while o < n:
+                op, length = head(data, o)
+                o += 9
+                end = o + length
+                if end > n:
+                    raise _Damage(offset, "a record inside the chunk runs past its end")
+                if op == OP_MESSAGE:
+                    if length < 22:
+                        raise _Damage(offset, "a message record inside the chunk is too short")
+                    cid, _seq, t, _pub = message(data, o)
+                    ids.append(cid)
+                    times.append(t)
+                    payloads.append(view[o + 22 : end])
+                elif op == OP_SCHEMA:
+                    s = _schema(data, o, end)
+                    self.schemas[s.id] = s
+                elif op == OP_CHANNEL:
+                    c = _channel(data, o, end)
+                    self.channels[c.id] = c
+                o = end
+        except (struct.error, ValueError, UnicodeDecodeError) as e:
+            raise _Damage(offset, f"a record inside the chunk is malformed ({e})") from None
+        for cid in set(ids):
+            if cid not in self.channels:
+                raise _Damage(
+                    offset, f"a message names channel {cid}, which the file does not define"
+                )
+        return batch
+
+    def _index_times(self) -> dict[int, ChunkIndex]:
+        if self.summary is None:
+            return {}
+        return {ci.chunk_start_offset: ci for ci in self.summary.chunk_indexes}
+
+    def _bad(self, d: _Damage, index: dict[int, ChunkIndex], rest_lost: bool = False) -> BadChunk:
+        ci = index.get(d.offset)
+        return BadChunk(
+            d.offset,
+            d.reason,
+            None if ci is None else ci.message_start_time,
+            None if ci is None else ci.message_end_time,
+            rest_lost,
+        )
+
+    # -- whole file
+
+    def file_order(self) -> Iterator[Batch | BadChunk]:
+        """Every message in file order, chunk by chunk, with the data-section CRC checked at
+        DataEnd (``self.data_crc`` says the outcome; a mismatch raises :class:`VtDataError`
+        unless every chunk carried and passed its own CRC, see :attr:`outside_damage`)."""
+        f = self._f
+        f.seek(0)
+        magic = f.read(len(MAGIC))
+        if magic != MAGIC:
+            raise self.error(0, "not an MCAP file (no MCAP magic at the start)")
+        index = self._index_times()
+        crc = zlib.crc32(magic)
+        crc_valid = True  # false once a record had to be skipped by the index
+        pos = len(MAGIC)
+        end_of_data = self.size - len(MAGIC) - FOOTER_RECORD
+        while True:
+            head = f.read(9)
+            try:
+                if len(head) < 9 or pos + 9 > end_of_data:
+                    raise _Damage(pos, "the data section ends inside a record (no DataEnd)")
+                op, length = _HEAD.unpack_from(head, 0)
+                if pos + 9 + length > end_of_data:
+                    raise _Damage(
+                        pos, f"a record of {length} bytes runs past the end of the data section"
+                    )
+                if op not in KNOWN_OPCODES and op < PRIVATE_OPCODES:
+                    raise _Damage(pos, f"unknown record opcode {op:#04x} (the file is damaged)")
+            except _Damage as d:
+                # the records cannot be followed: resume at the next indexed chunk, if any
+                later = sorted(o for o in index if o > pos)
+                yield self._bad(d, index, rest_lost=not later)
+                if not later:
+                    self.data_crc = "not checked"
+                    return
+                pos = later[0]
+                f.seek(pos)
+                crc_valid = False
+                continue
+            if op == OP_DATA_END:
+                body = f.read(length)
+                (stored,) = _U32.unpack_from(body, 0) if length >= 4 else (0,)
+                if stored == 0:
+                    self.data_crc = "absent"
+                elif not crc_valid:
+                    self.data_crc = "not checked"
+                elif stored == crc:
+                    self.data_crc = "ok"
+                else:
+                    reason = (
+                        f"data section CRC mismatch (stored {stored:#010x}, computed {crc:#010x})"
+                    )
+                    if not (self.chunk_crcs_all and self.chunk_offsets):
+                        raise self.error(pos, f"{reason}: the file is damaged")
+                    self.outside_damage = (
+                        f"{self.path}: offset {pos}: {reason}, though every chunk passes its"
+                        " own CRC: the damage lies outside the messages (in an index record)"
+                    )
+                    self.data_crc = "mismatch outside the chunks"
+                break
+            body = f.read(length)
+            crc = zlib.crc32(body, zlib.crc32(head, crc))
+            if op == OP_CHUNK:
+                self.chunk_offsets.add(pos)
+                try:
+                    yield self._chunk(pos, body)
+                except _Damage as d:
+                    yield self._bad(d, index)
+            elif op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
+                if op == OP_MESSAGE:  # outside a chunk: only the data-section CRC covers it
+                    self.chunk_crcs_all = False
+                try:
+                    batch = self._records(pos, head + body)
+                except _Damage as d:
+                    yield self._bad(d, index)
+                else:
+                    if batch.channel_ids:
+                        yield batch
+            elif op == OP_FOOTER:
+                raise self.error(pos, "the file has no DataEnd record before its footer")
+            pos += 9 + length
+        missing = sorted(set(index) - self.chunk_offsets)
+        if missing and crc_valid:
+            raise self.error(
+                missing[0],
+                "the chunk index lists a chunk here that the data section does not hold:"
+                " the file is damaged",
+            )
+
+    def merged(self) -> Iterator[Batch | BadChunk]:
+        """Every message in log-time order, merging chunks through the chunk index (the file
+        must have one): a chunk is opened once the messages before its start time are out.
+        The data-section CRC is checked by a separate pass first."""
+        assert self.summary is not None
+        self.schemas.update(self.summary.schemas)
+        self.channels.update(self.summary.channels)
+        self._check_data_crc()
+        index = self._index_times()
+        chunks = sorted(
+            self.summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset)
+        )
+        heap: list[tuple[int, int, int, memoryview]] = []
+        seq = 0
+        i = 0
+        f = self._f
+        while i < len(chunks) or heap:
+            while i < len(chunks) and (not heap or chunks[i].message_start_time <= heap[0][0]):
+                ci = chunks[i]
+                i += 1
+                f.seek(ci.chunk_start_offset)
+                head = f.read(9)
+                try:
+                    if len(head) < 9:
+                        raise _Damage(ci.chunk_start_offset, "the file ends inside a chunk")
+                    op, length = _HEAD.unpack_from(head, 0)
+                    if op != OP_CHUNK or 9 + length != ci.chunk_length:
+                        raise _Damage(
+                            ci.chunk_start_offset, "the chunk index points at no chunk here"
+                        )
+                    batch = self._chunk(ci.chunk_start_offset, f.read(length))
+                except _Damage as d:
+                    yield self._bad(d, index)
+                    continue
+                for cid, t, data in zip(
+                    batch.channel_ids, batch.log_times, batch.data, strict=True
+                ):
+                    heapq.heappush(heap, (t, seq, cid, data))
+                    seq += 1
+            out = Batch(chunks[i].chunk_start_offset if i < len(chunks) else -1)
+            limit = chunks[i].message_start_time if i < len(chunks) else None
+            while heap and (limit is None or heap[0][0] < limit):
+                t, _, cid, data = heapq.heappop(heap)
+                out.channel_ids.append(cid)
+                out.log_times.append(t)
+                out.data.append(data)
+            if out.channel_ids:
+                yield out
+
+    def _check_data_crc(self) -> None:
+        """Check the data-section CRC by reading the data section through (merged mode)."""
+        f = self._f
+        f.seek(len(MAGIC))
+        crc = zlib.crc32(MAGIC)
+        pos = len(MAGIC)
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                raise self.error(pos, "the data section ends inside a record (no DataEnd)")
+            op, length = _HEAD.unpack_from(head, 0)
+            if pos + 9 + length > self.size:
+                raise self.error(pos, f"a record of {length} bytes runs past the end of the file")
+            if op == OP_DATA_END:
+                (stored,) = _U32.unpack_from(f.read(length), 0) if length >= 4 else (0,)
+                if stored and stored != crc:
+                    raise self.error(
+                        pos,
+                        f"data section CRC mismatch (stored {stored:#010x}, computed"
+                        f" {crc:#010x}): the file is damaged",
+                    )
+                self.data_crc = "ok" if stored else "absent"
+                return
+            crc = zlib.crc32(f.read(length), zlib.crc32(head, crc))
+            pos += 9 + length
