@@ -464,3 +464,73 @@ def test_out_of_order_messages_in_an_unindexed_file(tmp_path: Path) -> None:
         convert_mcap(plain, tmp_path / "out.h5")
     report = convert_mcap(plain, tmp_path / "out.h5", skip_bad=True)
     assert report.n_skipped == 1 and "out of order" in report.skipped[0]
+
+
+def _chunk_offsets(log: Path) -> list[tuple[int, int]]:
+    with open(log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
+
+
+@pytest.mark.parametrize("writer", ["hand-built, merged by log time", "vt's, file order"])
+def test_damaged_chunk_is_named_and_skips_exactly_the_trials_it_touched(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    writer: str,
+) -> None:
+    if writer.startswith("hand"):
+        log, _ = build(tmp_path, n=6)
+    else:
+        sim = simulate("sim-vtgp", seed=1, scale=0.05)
+        (log,) = write_mcap_logs(sim.subset(np.arange(10)), tmp_path / "logs", seed=1)
+    clean_out = tmp_path / "clean.h5"
+    code, _, err = _convert(capsys, monkeypatch, log, clean_out)
+    assert code == 0, err
+    clean = load_dataset(clean_out)
+    chunks = _chunk_offsets(log)
+    assert len(chunks) >= 3
+    offset, length = chunks[len(chunks) // 2]
+    data = bytearray(log.read_bytes())
+    data[offset + length - 100] ^= 0x10  # inside the chunk's compressed records
+    log.write_bytes(bytes(data))
+
+    out = tmp_path / "out.h5"
+    code, _, err = _convert(capsys, monkeypatch, log, out)
+    assert_bad_input(code, err, out, str(log), f"chunk at offset {offset}:", "--skip-bad")
+
+    code, _, err = _convert(capsys, monkeypatch, log, out, "--skip-bad")
+    assert code == 0, err
+    kept = load_dataset(out)
+    assert 0 < kept.n_samples < clean.n_samples
+    assert f"chunk at offset {offset}" in err and "skipped" in err
+    prov = kept.provenance
+    assert prov["n_skipped"] >= 1 and any(f"chunk at offset {offset}" in r for r in prov["skipped"])
+    # every sample kept is exactly the clean conversion's sample of the same trial
+    by_trial = {(float(clean.angle[i]), tuple(clean.point[i])): i for i in range(clean.n_samples)}
+    for j in range(kept.n_samples):
+        i = by_trial[(float(kept.angle[j]), tuple(kept.point[j]))]
+        np.testing.assert_array_equal(kept.image[j], clean.image[i])
+        np.testing.assert_array_equal(kept.ft[j], clean.ft[i])
+        np.testing.assert_array_equal(kept.tactile[j], clean.tactile[i])
+
+
+def test_damaged_summary_is_an_error_or_set_aside(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sim = simulate("sim-vtgp", seed=1, scale=0.05)
+    (log,) = write_mcap_logs(sim.subset(np.arange(4)), tmp_path / "logs", seed=1)
+    clean_out = tmp_path / "clean.h5"
+    assert _convert(capsys, monkeypatch, log, clean_out)[0] == 0
+    data = bytearray(log.read_bytes())
+    data[-60] ^= 0x01  # in the summary offsets, just before the footer
+    log.write_bytes(bytes(data))
+    out = tmp_path / "out.h5"
+    code, _, err = _convert(capsys, monkeypatch, log, out)
+    assert_bad_input(code, err, out, str(log), "summary CRC mismatch")
+    code, _, err = _convert(capsys, monkeypatch, log, out, "--skip-bad")
+    assert code == 0 and "summary CRC mismatch" in err
+    a, b = load_dataset(clean_out), load_dataset(out)
+    for name in ("image", "ft", "tactile", "point", "angle", "config", "outcome"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))

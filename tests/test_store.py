@@ -54,7 +54,8 @@ def test_round_trip_every_field_bit_exact(tmp_path: Path) -> None:
         assert h.attrs["vt_format"] == 1
         assert h["/samples/image"].chunks == (1, 88, 88, 3)
         assert h["/samples/image"].compression == "gzip"
-        assert h["/samples/ft"].attrs["unit"] == "N, N·m"
+        assert h["/samples/image"].fletcher32 and h["/samples/mask"].fletcher32
+        assert h["/samples/ft"].attrs["unit"].decode() == "N, N·m"
 
 
 def test_affordance_labels_by_hand() -> None:
@@ -205,3 +206,72 @@ def test_vt_info_good_file(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert "32 samples" in r.stdout and "valid (vt_format 1" in r.stdout
     assert "T/w2" in r.stdout and "long_L" in r.stdout
+
+
+# --- checksums ------------------------------------------------------------------------------
+
+
+def _flip_in(path: Path, field: str, index: int) -> None:
+    """Flip one bit of the byte ``index`` of a contiguous field's stored data."""
+    with h5py.File(path) as h:
+        offset = h[field].id.get_offset()
+    assert offset is not None
+    data = bytearray(path.read_bytes())
+    data[offset + index] ^= 0x04
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("field", ["/samples/ft", "/samples/tactile", "/configs/name"])
+def test_a_flipped_bit_in_a_field_fails_its_checksum_on_open(tmp_path: Path, field: str) -> None:
+    path = write_dataset(make_dataset(), tmp_path / "d.h5")
+    _flip_in(path, field, 5)
+    for read in (open_dataset, load_dataset):
+        with pytest.raises(VtDataError, match=f"{field} fails its checksum") as e:
+            read(path)
+        assert str(path) in str(e.value) and "re-create it" in str(e.value)
+
+
+def test_damaged_image_chunk_fails_on_load(tmp_path: Path) -> None:
+    path = write_dataset(make_dataset(), tmp_path / "d.h5")
+    with h5py.File(path) as h:
+        info = h["/samples/image"].id.get_chunk_info(7)
+    offset, size = info.byte_offset, info.size
+    data = bytearray(path.read_bytes())
+    data[offset + size // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    open_dataset(path)  # the images are not decoded on open
+    with pytest.raises(VtDataError, match="/samples/image") as e:
+        load_dataset(path)
+    assert "damaged" in str(e.value)
+
+
+def test_a_changed_attribute_fails_the_attributes_checksum(tmp_path: Path) -> None:
+    path = write_dataset(make_dataset(), tmp_path / "d.h5")
+    with h5py.File(path, "a") as h:
+        h.attrs["source"] = np.bytes_(b"mcap")  # still a valid source: only the digest knows
+    with pytest.raises(VtDataError, match="root attributes fails its checksum"):
+        open_dataset(path)
+
+
+def test_a_file_without_checksums_is_refused_with_the_fix(tmp_path: Path) -> None:
+    path = write_dataset(make_dataset(), tmp_path / "d.h5")
+    with h5py.File(path, "a") as h:
+        del h.attrs[S.ATTR_CHECKSUMS]
+    with pytest.raises(VtDataError, match="checksums is missing") as e:
+        load_dataset(path)
+    assert "vt convert or vt simulate" in str(e.value)
+
+
+def test_checksums_are_sha256_of_the_values(tmp_path: Path) -> None:
+    import hashlib
+    import json
+
+    ds = make_dataset()
+    path = write_dataset(ds, tmp_path / "d.h5")
+    with h5py.File(path) as h:
+        sums = json.loads(h.attrs[S.ATTR_CHECKSUMS])
+    ft = np.ascontiguousarray(ds.ft, dtype="<f4")
+    want = hashlib.sha256(f"<f4{ft.shape}:".encode() + ft.tobytes()).hexdigest()
+    assert sums["/samples/ft"] == want
+    names = json.dumps(ds.config_names).encode()
+    assert sums["/configs/name"] == hashlib.sha256(b"str:" + names).hexdigest()

@@ -57,6 +57,11 @@ ROOT_ATTRS = (
     ATTR_AFFORDANCES,
 )
 
+# JSON {field path: sha256 hex, "attributes": sha256 hex}: a digest of every field's values and
+# one of the root attributes (and the objects' cells), written with the file, checked on read.
+ATTR_CHECKSUMS = "checksums"
+CHECKSUM_ATTRIBUTES_KEY = "attributes"
+
 OBJECTS_CELLS_ATTR = "cells"  # JSON attribute on /objects/name: {object: [[col, row], ...]}
 
 

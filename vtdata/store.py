@@ -7,6 +7,14 @@
   into memory (the datasets here are a few hundred MB at most).
 * :func:`affordance_labels` and :func:`exploration_masks` are the only places where affordance
   labels and exploration masks are derived.
+
+**Checksums.** The root attribute ``checksums`` holds the sha256 of every field's values (its
+dtype, shape and bytes; strings as their JSON list) and of the root attributes, so that a flipped
+bit anywhere in the data fails with the field's name instead of passing as valid. The images and
+masks are also stored with HDF5's Fletcher-32 filter, so that a reader of single chunks
+(``h5py`` directly) sees damage too. :func:`open_dataset` checks the attributes and every field
+but the images and masks (it does not decode them); :func:`load_dataset` checks them all. A file
+without checksums (written before they existed) is refused with the command that re-creates it.
 """
 
 from __future__ import annotations
@@ -28,7 +36,7 @@ from vtdata import schema as S
 from vtdata.atomic import atomic_path
 from vtdata.errors import VtDataError
 
-_STR = h5py.string_dtype("utf-8")
+_LARGE = (S.IMAGE.path, S.MASK.path)  # chunked per sample; checked when loaded, not on open
 
 
 @dataclass
@@ -156,6 +164,80 @@ def exploration_masks(
 
 
 # --------------------------------------------------------------------------------------------
+# Checksums
+
+
+def _field_digest(f: S.Field, values: Any) -> str:
+    """sha256 of one field: dtype, shape and bytes (C order, little endian); strings as the
+    JSON list of their texts."""
+    h = hashlib.sha256()
+    if f.dtype == "str":
+        texts = [x.decode("utf-8") if isinstance(x, bytes) else str(x) for x in values]
+        h.update(b"str:" + json.dumps(texts, ensure_ascii=False).encode("utf-8"))
+        return h.hexdigest()
+    a = np.ascontiguousarray(values, dtype=np.dtype(f.dtype).newbyteorder("<"))
+    h.update(f"{a.dtype.str}{a.shape}:".encode())
+    h.update(a.data)
+    return h.hexdigest()
+
+
+def _attrs_digest(attrs: Mapping[str, Any], cells: str | None) -> str:
+    """sha256 of the root attributes (all but ``checksums``) and the objects' cells."""
+    items = {k: str(v) for k, v in attrs.items() if k != S.ATTR_CHECKSUMS}
+    items["/objects/name cells"] = "" if cells is None else cells
+    return hashlib.sha256(json.dumps(items, sort_keys=True).encode("utf-8")).hexdigest()
+
+
+def _stored_checksums(path: Path, attrs: Mapping[str, Any]) -> dict[str, str]:
+    text = attrs.get(S.ATTR_CHECKSUMS)
+    if text is None:
+        raise _fail(
+            path,
+            "attribute checksums",
+            "is missing: the file was written before vt datasets carried checksums (or the"
+            " attribute was lost): re-create it with vt convert or vt simulate",
+        )
+    try:
+        sums = json.loads(text)
+    except (TypeError, ValueError):
+        sums = None
+    if not isinstance(sums, dict) or not all(
+        isinstance(k, str) and isinstance(v, str) for k, v in sums.items()
+    ):
+        raise _fail(path, "attribute checksums", "is not a JSON table of sha256 digests")
+    return sums
+
+
+def _check_digest(path: Path, where: str, stored: Mapping[str, str], key: str, got: str) -> None:
+    want = stored.get(key)
+    if want is None:
+        raise _fail(path, where, "has no checksum in the checksums attribute: the file is damaged")
+    if want != got:
+        raise _fail(
+            path,
+            where,
+            f"fails its checksum (sha256 {got[:12]}..., stored {want[:12]}...): the file is"
+            " damaged; re-create it with vt convert or vt simulate, or restore a copy",
+        )
+
+
+def _check_sums(
+    path: Path,
+    attrs: Mapping[str, Any],
+    cells: str | None,
+    arrays: Mapping[str, Any],
+) -> None:
+    """Compare the attributes' and ``arrays``' digests with the stored ones."""
+    stored = _stored_checksums(path, attrs)
+    _check_digest(
+        path, "root attributes", stored, S.CHECKSUM_ATTRIBUTES_KEY, _attrs_digest(attrs, cells)
+    )
+    by_path = {f.path: f for f in S.FIELDS}
+    for key, values in arrays.items():
+        _check_digest(path, key, stored, key, _field_digest(by_path[key], values))
+
+
+# --------------------------------------------------------------------------------------------
 # Validation
 
 
@@ -275,9 +357,6 @@ def _validate_columns(
     return sizes
 
 
-_SMALL = (S.OBJECT_NAME, S.CONFIG_OBJECT, S.CONFIG, S.ACTION, S.OUTCOME, S.POINT, S.ANGLE)
-
-
 @contextlib.contextmanager
 def _open_h5(path: Path) -> Iterator[h5py.File]:
     if not path.exists():
@@ -289,15 +368,24 @@ def _open_h5(path: Path) -> Iterator[h5py.File]:
     try:
         h = h5py.File(path, "r")
     except OSError as e:
-        raise VtDataError(f"{path}: cannot be opened as HDF5, it may be truncated ({e})") from None
+        raise VtDataError(
+            f"{path}: cannot be opened as HDF5, it is damaged or truncated ({e})"
+        ) from None
     try:
         yield h
     finally:
         h.close()
 
 
-def _read_layout(path: Path, h: h5py.File) -> tuple[dict[str, Any], dict, dict[str, np.ndarray]]:
-    attrs = {k: _attr(v) for k, v in h.attrs.items()}
+def _read_layout(
+    path: Path, h: h5py.File
+) -> tuple[dict[str, Any], dict, dict[str, np.ndarray], str | None]:
+    """The root attributes, every field's (shape, dtype), the values of every field but the
+    images and masks, and the objects' cells attribute."""
+    try:
+        attrs = {k: _attr(v) for k, v in h.attrs.items()}
+    except (OSError, KeyError, RuntimeError, UnicodeDecodeError) as e:
+        raise VtDataError(f"{path}: unreadable attributes, the file is damaged ({e})") from None
     shapes: dict[str, tuple[tuple[int, ...], np.dtype]] = {}
     cols: dict[str, np.ndarray] = {}
     try:
@@ -307,12 +395,17 @@ def _read_layout(path: Path, h: h5py.File) -> tuple[dict[str, Any], dict, dict[s
                 if not isinstance(d, h5py.Dataset):
                     raise _fail(path, f.path, "is a group, expected a dataset")
                 shapes[f.path] = (tuple(d.shape), d.dtype)
-        small = [f for f in _SMALL if f.path in shapes]
-        for f in small:
-            cols[f.path] = h[f.path][()]
-    except (OSError, KeyError, RuntimeError) as e:
-        raise VtDataError(f"{path}: unreadable, the file may be truncated ({e})") from None
-    return attrs, shapes, cols
+        for f in S.FIELDS:
+            if f.path in shapes and f.path not in _LARGE:
+                cols[f.path] = h[f.path][()]
+        cells = (
+            h[S.OBJECT_NAME.path].attrs.get(S.OBJECTS_CELLS_ATTR)
+            if S.OBJECT_NAME.path in h
+            else None
+        )
+    except (OSError, KeyError, RuntimeError, UnicodeDecodeError) as e:
+        raise VtDataError(f"{path}: unreadable, the file is damaged or truncated ({e})") from None
+    return attrs, shapes, cols, None if cells is None else str(_attr(cells))
 
 
 def _attr(v: Any) -> Any:
@@ -324,23 +417,33 @@ def _attr(v: Any) -> Any:
 
 
 def open_dataset(path: str | os.PathLike[str]) -> DatasetFile:
-    """Validate a dataset file on open, without decoding its images.
+    """Validate a dataset file on open, without decoding its images: every field's dtype,
+    shape and range, and the checksums of the attributes and of every field but the images
+    and masks (:func:`load_dataset` checks those too).
 
     Raises :class:`VtDataError` naming the file, the field and what was expected.
     """
     path = Path(path)
     with _open_h5(path) as h:
-        attrs, shapes, cols = _read_layout(path, h)
-        sizes = _validate_columns(path, attrs, shapes, cols)
-        try:  # touch the last image chunk: a truncated file fails here, not mid-epoch
-            n = sizes["N"]
-            if n:
-                h[S.IMAGE.path][n - 1]
-        except (OSError, RuntimeError) as e:
-            raise VtDataError(
-                f"{path}: {S.IMAGE.path} is unreadable, the file may be truncated ({e})"
-            ) from None
-    return DatasetFile(
+        info, _cols, _cells = _open_checked(path, h)
+    return info
+
+
+def _open_checked(
+    path: Path, h: h5py.File
+) -> tuple[DatasetFile, dict[str, np.ndarray], str | None]:
+    attrs, shapes, cols, cells = _read_layout(path, h)
+    sizes = _validate_columns(path, attrs, shapes, cols)
+    _check_sums(path, attrs, cells, cols)
+    try:  # touch the last image chunk: a truncated file fails here, not mid-epoch
+        n = sizes["N"]
+        if n:
+            h[S.IMAGE.path][n - 1]
+    except (OSError, RuntimeError) as e:
+        raise VtDataError(
+            f"{path}: {S.IMAGE.path} is unreadable, the file is damaged or truncated ({e})"
+        ) from None
+    info = DatasetFile(
         path=path,
         attrs=attrs,
         n_samples=sizes["N"],
@@ -349,31 +452,34 @@ def open_dataset(path: str | os.PathLike[str]) -> DatasetFile:
         image_size=(sizes["H"], sizes["W"]),
         has_mask=S.MASK.path in shapes,
     )
+    return info, cols, cells
 
 
-def _strings(d: h5py.Dataset) -> list[str]:
-    return [x.decode("utf-8") if isinstance(x, bytes) else str(x) for x in d[()].tolist()]
+def _texts(values: np.ndarray) -> list[str]:
+    return [x.decode("utf-8") if isinstance(x, bytes) else str(x) for x in values.tolist()]
 
 
 def load_dataset(path: str | os.PathLike[str]) -> Dataset:
-    """Validate and load a whole dataset file into memory."""
+    """Validate and load a whole dataset file into memory, every field's checksum checked."""
     path = Path(path)
-    info = open_dataset(path)
     with _open_h5(path) as h:
+        info, cols, cells = _open_checked(path, h)
         try:
-            arrays = {f.path: h[f.path][()] for f in S.FIELDS if f.path in h}
-            names = _strings(h[S.OBJECT_NAME.path])
-            cells_json = h[S.OBJECT_NAME.path].attrs.get(S.OBJECTS_CELLS_ATTR)
-            config_names = _strings(h[S.CONFIG_NAME.path])
+            large = {f: h[f][()] for f in _LARGE if f in h}
         except (OSError, RuntimeError) as e:
-            raise VtDataError(f"{path}: unreadable, the file may be truncated ({e})") from None
+            raise VtDataError(
+                f"{path}: {', '.join(f for f in _LARGE if f in h)} unreadable, the file is"
+                f" damaged or truncated ({e})"
+            ) from None
+    _check_sums(path, info.attrs, cells, large)
+    arrays = {**cols, **large}
     attrs = info.attrs
     return Dataset(
         name=str(attrs[S.ATTR_NAME]),
         source=str(attrs[S.ATTR_SOURCE]),
-        object_names=names,
+        object_names=_texts(arrays[S.OBJECT_NAME.path]),
         config_object=arrays[S.CONFIG_OBJECT.path],
-        config_names=config_names,
+        config_names=_texts(arrays[S.CONFIG_NAME.path]),
         config_com=arrays[S.CONFIG_COM.path],
         image=arrays[S.IMAGE.path],
         config=arrays[S.CONFIG.path],
@@ -385,7 +491,7 @@ def load_dataset(path: str | os.PathLike[str]) -> Dataset:
         tactile=arrays[S.TACTILE.path],
         pose=arrays[S.POSE.path],
         mask=arrays.get(S.MASK.path),
-        object_cells=None if cells_json is None else json.loads(_attr(cells_json)),
+        object_cells=None if cells is None else json.loads(cells),
         provenance=json.loads(attrs[S.ATTR_PROVENANCE]),
         created_utc=str(attrs[S.ATTR_CREATED]),
         vt_version=str(attrs[S.ATTR_VERSION]),
@@ -441,17 +547,29 @@ def write_dataset(ds: Dataset, path: str | os.PathLike[str]) -> Path:
     attrs = _root_attrs(ds)
     shapes = {k: (v.shape, v.dtype) for k, v in cols.items()}
     _validate_columns(f"{path} (being written)", attrs, shapes, cols)
+    cells = None if ds.object_cells is None else json.dumps(ds.object_cells, sort_keys=True)
+    by_path = {f.path: f for f in S.FIELDS}
+    sums = {k: _field_digest(by_path[k], v) for k, v in cols.items()}
+    sums[S.CHECKSUM_ATTRIBUTES_KEY] = _attrs_digest(attrs, cells)
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as h:
+        # HDF5 1.10 structures (object headers, B-trees and heaps carry checksums) and no
+        # variable-length strings (HDF5's global heap has no checksum, and damage there can
+        # hang the library): damaged metadata fails on open instead of being followed.
+        with h5py.File(tmp, "w", libver=("v110", "v112")) as h:
             for k, v in attrs.items():
-                h.attrs[k] = v
+                h.attrs[k] = _fixed_text(v) if isinstance(v, str) else v
+            h.attrs[S.ATTR_CHECKSUMS] = _fixed_text(json.dumps(sums, sort_keys=True))
             for f in S.FIELDS:
                 if f.path not in cols:
                     continue
                 v = cols[f.path]
                 if f.dtype == "str":
-                    h.create_dataset(f.path, data=v.astype(str).tolist(), dtype=_STR)
-                elif f.path in (S.IMAGE.path, S.MASK.path) and v.shape[0] > 0:
+                    texts = [str(x).encode("utf-8") for x in v.tolist()]
+                    width = max([1, *(len(t) for t in texts)])
+                    h.create_dataset(
+                        f.path, data=np.array(texts, dtype=h5py.string_dtype("utf-8", width))
+                    )
+                elif f.path in _LARGE and v.shape[0] > 0:
                     h.create_dataset(
                         f.path,
                         data=v,
@@ -459,16 +577,20 @@ def write_dataset(ds: Dataset, path: str | os.PathLike[str]) -> Path:
                         compression="gzip",
                         compression_opts=4,
                         shuffle=True,
+                        fletcher32=True,
                     )
                 else:
                     h.create_dataset(f.path, data=v)
-                h[f.path].attrs["unit"] = f.unit
-                h[f.path].attrs["doc"] = f.doc
-            if ds.object_cells is not None:
-                h[S.OBJECT_NAME.path].attrs[S.OBJECTS_CELLS_ATTR] = json.dumps(
-                    ds.object_cells, sort_keys=True
-                )
+                h[f.path].attrs["unit"] = _fixed_text(f.unit)
+                h[f.path].attrs["doc"] = _fixed_text(f.doc)
+            if cells is not None:
+                h[S.OBJECT_NAME.path].attrs[S.OBJECTS_CELLS_ATTR] = _fixed_text(cells)
     return path
+
+
+def _fixed_text(text: str) -> np.bytes_:
+    """A UTF-8 string stored in place (fixed length), not in HDF5's global heap."""
+    return np.bytes_(text.encode("utf-8"))
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:

@@ -674,7 +674,8 @@ def convert_mcap(
     if not planned:
         _require_topics(path, found, layout, no_tactile)
     if aligner.n_events == 0:
-        raise VtDataError(f"{path}: {layout.events} holds no exploration events")
+        lost = f" that could be read ({bad.n_skipped} bad records skipped)" if bad.n_skipped else ""
+        raise VtDataError(f"{path}: {layout.events} holds no exploration events{lost}")
     if collector.n_samples == 0:
         raise VtDataError(f"{path}: no trial could be converted ({bad.n_skipped} skipped)")
 

@@ -306,7 +306,13 @@ class Aligner:
 
     def _resolve(self, e: Event) -> None:
         cfg = self.cfg
-        lo = e.t_contact - max(cfg.max_image_age_ns, cfg.pre_contact_ns, cfg.tolerance_ns)
+        # the messages the sample depends on: the sensors' windows, and the time from the
+        # camera frame it takes (else the whole image window) to contact, since a lost frame
+        # there would have been the last before contact
+        cam = self.buffers["image"]
+        j = cam.last_before(e.t_contact, e.t_contact - cfg.max_image_age_ns)
+        image_from = e.t_contact - cfg.max_image_age_ns if j is None else cam.times[j]
+        lo = min(image_from, e.t_contact - max(cfg.pre_contact_ns, cfg.tolerance_ns))
         hi = e.t_end + cfg.tolerance_ns
         for gap in self.gaps:
             if gap.lo <= hi and (gap.hi is None or lo <= gap.hi):

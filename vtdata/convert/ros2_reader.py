@@ -151,6 +151,7 @@ class McapFile:
         self.summary_damage: str | None = None
         self.data_crc: str = "absent"  # "ok", "absent" (0 in the file) or "not checked"
         self.chunk_crcs_all = True  # every chunk read carried its CRC
+        self.n_bad_chunks = 0
         self.chunk_offsets: set[int] = set()
         self.outside_damage: str | None = None  # see file_order
         try:
@@ -298,6 +299,7 @@ class McapFile:
         return {ci.chunk_start_offset: ci for ci in self.summary.chunk_indexes}
 
     def _bad(self, d: _Damage, index: dict[int, ChunkIndex], rest_lost: bool = False) -> BadChunk:
+        self.n_bad_chunks += 1
         ci = index.get(d.offset)
         return BadChunk(
             d.offset,
@@ -306,6 +308,30 @@ class McapFile:
             None if ci is None else ci.message_end_time,
             rest_lost,
         )
+
+    def _data_crc_verdict(self, pos: int, stored: int, computed: int | None) -> None:
+        """Record the data-section CRC's outcome (``computed`` None: could not be computed).
+        A mismatch is an error, except where every chunk carried its own CRC and the damaged
+        ones were already reported: then it is either explained by them or lies outside the
+        messages (``outside_damage``, a bad record for the caller)."""
+        if stored == 0:
+            self.data_crc = "absent"
+            return
+        if computed is None:
+            self.data_crc = "not checked"
+            return
+        if stored == computed:
+            self.data_crc = "ok"
+            return
+        reason = f"data section CRC mismatch (stored {stored:#010x}, computed {computed:#010x})"
+        self.data_crc = "mismatch"
+        if not (self.chunk_crcs_all and self.chunk_offsets):
+            raise self.error(pos, f"{reason}: the file is damaged")
+        if self.n_bad_chunks == 0:
+            self.outside_damage = (
+                f"{self.path}: offset {pos}: {reason}, though every chunk passes its own CRC:"
+                " the damage lies outside the messages (in an index record)"
+            )
 
     # -- whole file
 
@@ -319,6 +345,9 @@ class McapFile:
         if magic != MAGIC:
             raise self.error(0, "not an MCAP file (no MCAP magic at the start)")
         index = self._index_times()
+        if self.summary is not None:  # checked: lets chunks after a damaged one be read
+            self.schemas.update(self.summary.schemas)
+            self.channels.update(self.summary.channels)
         crc = zlib.crc32(magic)
         crc_valid = True  # false once a record had to be skipped by the index
         pos = len(MAGIC)
@@ -349,23 +378,7 @@ class McapFile:
             if op == OP_DATA_END:
                 body = f.read(length)
                 (stored,) = _U32.unpack_from(body, 0) if length >= 4 else (0,)
-                if stored == 0:
-                    self.data_crc = "absent"
-                elif not crc_valid:
-                    self.data_crc = "not checked"
-                elif stored == crc:
-                    self.data_crc = "ok"
-                else:
-                    reason = (
-                        f"data section CRC mismatch (stored {stored:#010x}, computed {crc:#010x})"
-                    )
-                    if not (self.chunk_crcs_all and self.chunk_offsets):
-                        raise self.error(pos, f"{reason}: the file is damaged")
-                    self.outside_damage = (
-                        f"{self.path}: offset {pos}: {reason}, though every chunk passes its"
-                        " own CRC: the damage lies outside the messages (in an index record)"
-                    )
-                    self.data_crc = "mismatch outside the chunks"
+                self._data_crc_verdict(pos, stored, crc if crc_valid else None)
                 break
             body = f.read(length)
             crc = zlib.crc32(body, zlib.crc32(head, crc))
@@ -403,7 +416,6 @@ class McapFile:
         assert self.summary is not None
         self.schemas.update(self.summary.schemas)
         self.channels.update(self.summary.channels)
-        self._check_data_crc()
         index = self._index_times()
         chunks = sorted(
             self.summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset)
@@ -444,6 +456,7 @@ class McapFile:
                 out.data.append(data)
             if out.channel_ids:
                 yield out
+        self._check_data_crc()
 
     def _check_data_crc(self) -> None:
         """Check the data-section CRC by reading the data section through (merged mode)."""
@@ -460,13 +473,9 @@ class McapFile:
                 raise self.error(pos, f"a record of {length} bytes runs past the end of the file")
             if op == OP_DATA_END:
                 (stored,) = _U32.unpack_from(f.read(length), 0) if length >= 4 else (0,)
-                if stored and stored != crc:
-                    raise self.error(
-                        pos,
-                        f"data section CRC mismatch (stored {stored:#010x}, computed"
-                        f" {crc:#010x}): the file is damaged",
-                    )
-                self.data_crc = "ok" if stored else "absent"
+                self._data_crc_verdict(pos, stored, crc)
                 return
+            if op == OP_CHUNK:
+                self.chunk_offsets.add(pos)
             crc = zlib.crc32(f.read(length), zlib.crc32(head, crc))
             pos += 9 + length
