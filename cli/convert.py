@@ -112,7 +112,8 @@ def mcap(
         False,
         "--skip-bad",
         help="Skip bad trials (no camera frame before contact, times out of order, no sensor"
-        " data near the event times) and report how many, instead of stopping at the first.",
+        " data near the event times, messages lost in a damaged chunk) and report how many,"
+        " instead of stopping at the first.",
     ),
     image_size: int = typer.Option(
         IMAGE_SIZE, "--image-size", help="Side of the stored images in px."
@@ -136,12 +137,23 @@ def mcap(
     name: str | None = typer.Option(
         None, "--name", help="Dataset name (default: the file's or folder's name)."
     ),
+    jobs: int = typer.Option(
+        1,
+        "--jobs",
+        "-j",
+        min=1,
+        help="Threads: with N > 1, N - 1 workers decompress and check the next chunks, resize"
+        " camera frames and hash the inputs while the log is read (2 on a 2-core machine)."
+        " The output is the same for every N.",
+    ),
 ) -> None:
     """Convert ROS 2 robot logs (MCAP) to a vt dataset: one sample per exploration event. F/T
     (N, N·m) is the wrench at t_mid minus the pre-contact mean; tactile (N) the XELA frames at
     t_contact, t_mid and t_end minus the pre-contact mean, divided by counts per newton; the
     image is the last camera frame before contact. Streams through the log (memory does not
-    grow with its length); the file records every input's sha256."""
+    grow with its length), checking every CRC the MCAP files carry (a damaged chunk is an error
+    naming its offset, or with --skip-bad a counted skip of the trials it touched); the file
+    records every input's sha256."""
     layout = LogLayout.from_toml(topics) if topics is not None else None
     with progress_bar("mcap", "messages") as progress:
         report = convert_mcap(
@@ -157,6 +169,7 @@ def mcap(
             name=name,
             pre_contact_s=pre_contact,
             history_s=history,
+            jobs=jobs,
         )
     _print_report(report)
 

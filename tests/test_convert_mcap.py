@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -174,6 +175,13 @@ def test_round_trip_through_vts_log_writer(
     # same seed, same bytes
     again = write_mcap_logs(sim, tmp_path / "again", seed=3, trials_per_file=30)
     assert [file_sha256(f) for f in again] == [file_sha256(f) for f in files]
+    # worker threads and uncompressed chunks change nothing in the result
+    convert_mcap(tmp_path / "logs", tmp_path / "jobs.h5", jobs=3)
+    write_mcap_logs(sim, tmp_path / "plain", seed=3, trials_per_file=30, compression="none")
+    convert_mcap(tmp_path / "plain", tmp_path / "plain.h5", jobs=2)
+    for other in (load_dataset(tmp_path / "jobs.h5"), load_dataset(tmp_path / "plain.h5")):
+        for name in ("image", "ft", "tactile", "point", "angle", "config", "outcome", "pose"):
+            np.testing.assert_array_equal(getattr(other, name), getattr(back, name))
 
 
 def test_fast_encoders_match_mcap_ros2_support() -> None:
@@ -534,3 +542,53 @@ def test_damaged_summary_is_an_error_or_set_aside(
     a, b = load_dataset(clean_out), load_dataset(out)
     for name in ("image", "ft", "tactile", "point", "angle", "config", "outcome"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+@pytest.mark.parametrize("big_endian", [False, True])
+def test_fast_image_and_wrench_decoders_match_the_generic_ones(big_endian: bool) -> None:
+    def generic(type_name: str, msgdef: str) -> Any:
+        schema = Schema(id=1, name=type_name, encoding="ros2msg", data=msgdef.encode())
+        return DecoderFactory().decoder_for("cdr", schema)
+
+    def big(data: bytes, layout: list[tuple[int, int]]) -> bytes:
+        """The same message in big-endian CDR: swap each (offset, size) field."""
+        b = bytearray(data)
+        b[1] = 0
+        for off, size in layout:
+            b[off : off + size] = b[off : off + size][::-1]
+        return bytes(b)
+
+    rng = np.random.default_rng(4)
+    pixels = rng.integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    image = {
+        "header": {"stamp": {"sec": 12, "nanosec": 345}, "frame_id": "camera_frame"},
+        "height": 5,
+        "width": 7,
+        "encoding": "rgb8",
+        "is_bigendian": 0,
+        "step": 21,
+        "data": pixels.tobytes(),
+    }
+    data = serialize_dynamic(M.IMAGE_TYPE, M.IMAGE_MSGDEF)[M.IMAGE_TYPE](image)
+    wrench = rng.normal(0, 3, 6)
+    wdata = M.encode_wrench_stamped(1_700_000_000_123_456_789, "ft_frame", wrench)
+    if big_endian:
+        # sec, nanosec, frame_id length; "camera_frame" + NUL ends at 29: height at 32
+        data = big(data, [(4, 4), (8, 4), (12, 4), (32, 4), (36, 4), (40, 4), (52, 4), (56, 4)])
+        # frame_id "ft_frame" + NUL ends at 25: the doubles start 8-aligned at 28
+        wdata = big(wdata, [(4, 4), (8, 4), (12, 4), *((28 + 8 * k, 8) for k in range(6))])
+    fast_image = M.image_decoder(M.IMAGE_MSGDEF)
+    fast_wrench = M.wrench_stamped_decoder(M.WRENCH_MSGDEF)
+    assert fast_image is not None and fast_wrench is not None
+    a, b = fast_image(data), generic(M.IMAGE_TYPE, M.IMAGE_MSGDEF)(data)
+    assert (a.height, a.width, a.encoding, a.step) == (b.height, b.width, b.encoding, b.step)
+    np.testing.assert_array_equal(M.image_rgb(a), M.image_rgb(b))
+    np.testing.assert_array_equal(M.image_rgb(a), pixels)
+    a, b = fast_wrench(wdata), generic(M.WRENCH_TYPE, M.WRENCH_MSGDEF)(wdata)
+    np.testing.assert_array_equal(M.wrench_values(a), M.wrench_values(b))
+    np.testing.assert_array_equal(M.wrench_values(a), wrench)
+    # a schema with another layout goes to the generic decoder
+    assert M.image_decoder(M.IMAGE_MSGDEF.replace("uint32 step", "uint16 step")) is None
+    assert M.wrench_stamped_decoder(M.WRENCH_MSGDEF.replace("float64 z", "float32 z")) is None
+    with pytest.raises(ValueError, match="holds less than"):
+        fast_image(data[:-10])

@@ -33,6 +33,7 @@ of order, or a point outside the crop is a bad record: an error, or a counted sk
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import heapq
 import io
@@ -42,11 +43,14 @@ import math
 import os
 import struct
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections import deque
+from collections.abc import Callable, Mapping
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 from mcap.exceptions import McapError
 from mcap.records import Channel, Schema
@@ -117,65 +121,98 @@ def _kind_of(topic: str, layout: LogLayout, file_found: Mapping[str, str]) -> st
     return None
 
 
-def _intake(
+Handler = Callable[[int, memoryview], None]  # (log time, payload) -> None
+_IMAGES_IN_FLIGHT = 4  # camera frames queued for the worker threads at most
+
+
+def _handler(
     aligner: Aligner,
     decoders: _Decoders,
     kind: str,
     schema: Schema | None,
     channel: Channel,
-    payload: memoryview,
-    t: int,
-    where: str,
+    where_topic: str,
     cfg: AlignSettings,
-) -> None:
-    """Hand one message to the aligner: events parsed now, camera frames cropped and resized
-    now (raw frames are large), F/T and tactile messages kept undecoded until needed (as a copy:
-    a view would keep its whole chunk in memory)."""
-    data = bytes(payload)
+    pool: Executor | None,
+) -> Handler:
+    """What to do with each message of one channel: events parsed now, camera frames cropped
+    and resized now (raw frames are large), F/T and tactile messages kept undecoded until a
+    trial needs them (as a copy: a view would keep its whole chunk in memory)."""
     if kind == "events":
-        try:
-            msg = None
-            if channel.message_encoding != "json":
-                msg = decoders.get(schema, channel)(data)
-            event = M.event_payload(msg, data, channel.message_encoding)
-        except (ValueError, AttributeError, TypeError, IndexError, struct.error) as e:
-            aligner.bad.reject(f"{where}: {e}")
-            return
-        parsed = parse_event(event, where, t)
-        if isinstance(parsed, str):
-            aligner.bad.reject(parsed)
-            return
-        aligner.add_event(t, parsed)
-        return
+
+        def on_event(t: int, payload: memoryview) -> None:
+            where = f"{where_topic} at log time {t}"
+            data = bytes(payload)
+            try:
+                msg = None
+                if channel.message_encoding != "json":
+                    msg = decoders.get(schema, channel)(data)
+                event = M.event_payload(msg, data, channel.message_encoding)
+            except (ValueError, AttributeError, TypeError, IndexError, struct.error) as e:
+                aligner.bad.reject(f"{where}: {e}")
+                return
+            parsed = parse_event(event, where, t)
+            if isinstance(parsed, str):
+                aligner.bad.reject(parsed)
+                return
+            aligner.add_event(t, parsed)
+
+        return on_event
     decode = decoders.get(schema, channel)
     type_name = schema.name if schema is not None else ""
+    add = aligner.add
     if kind == "image":
         if type_name.endswith("CompressedImage"):
-            lazy = Lazy(data, decode, M.compressed_image_rgb)
-            aligner.add(kind, t, Frame(width=0, height=0, lazy=lazy), where)
-            return
+
+            def on_compressed(t: int, payload: memoryview) -> None:
+                lazy = Lazy(bytes(payload), decode, M.compressed_image_rgb)
+                add(kind, t, Frame(width=0, height=0, lazy=lazy), where_topic)
+
+            return on_compressed
         if not type_name.endswith("/Image"):
             raise VtDataError(
-                f"{where}: type {type_name}, expected sensor_msgs/msg/Image or CompressedImage"
+                f"{where_topic}: type {type_name}, expected sensor_msgs/msg/Image or"
+                " CompressedImage"
             )
-        try:
-            rgb = M.image_rgb(decode(data))
-        except (ValueError, AttributeError, TypeError, IndexError, struct.error) as e:
-            aligner.add(kind, t, Frame(width=0, height=0, error=str(e)), where)
-            return
-        h, w = rgb.shape[:2]
-        crop = cfg.layout.crop or centred_square(w, h)
-        try:
-            frame = Frame(width=w, height=h, small=crop_resize(rgb, crop, cfg.image_size))
-        except ValueError as e:
-            frame = Frame(width=w, height=h, error=str(e))
-        aligner.add(kind, t, frame, where)
-        return
+
+        def crop_and_resize(payload: memoryview) -> Frame:
+            try:
+                rgb = M.image_rgb(decode(payload))
+            except (ValueError, AttributeError, TypeError, IndexError, struct.error) as e:
+                return Frame(width=0, height=0, error=str(e))
+            h, w = rgb.shape[:2]
+            crop = cfg.layout.crop or centred_square(w, h)
+            try:
+                return Frame(width=w, height=h, small=crop_resize(rgb, crop, cfg.image_size))
+            except ValueError as e:
+                return Frame(width=w, height=h, error=str(e))
+
+        in_flight: deque[Future[Frame]] = deque()
+
+        def on_image(t: int, payload: memoryview) -> None:
+            if pool is None:
+                frame = crop_and_resize(payload)
+            else:  # a worker thread resizes (OpenCV releases the GIL) while this one reads on
+                pending = pool.submit(crop_and_resize, payload)
+                frame = Frame(width=0, height=0, pending=pending)
+                in_flight.append(pending)
+                while len(in_flight) > _IMAGES_IN_FLIGHT:  # each holds a full-size frame
+                    in_flight.popleft().result()
+            add(kind, t, frame, where_topic)
+
+        return on_image
     if kind == "ft":
-        aligner.add(kind, t, Lazy(data, decode, M.wrench_values), where)
-        return
-    pos = cfg.layout.tactile_sensor_pos
-    aligner.add(kind, t, Lazy(data, decode, lambda m: M.taxel_counts(m, pos)), where)
+        convert: Callable[[Any], np.ndarray] = M.wrench_values
+    else:
+        pos = cfg.layout.tactile_sensor_pos
+
+        def convert(m: Any) -> np.ndarray:
+            return M.taxel_counts(m, pos)
+
+    def on_sensor(t: int, payload: memoryview) -> None:
+        add(kind, t, Lazy(bytes(payload), decode, convert), where_topic)
+
+    return on_sensor
 
 
 # --------------------------------------------------------------------------------------------
@@ -261,32 +298,70 @@ def _select_channels(channels: Mapping[int, Channel], layout: LogLayout) -> _Cha
     return sel
 
 
-_Item = tuple[Schema | None, Channel, int, memoryview]  # schema, channel, log time, payload
+_Item = tuple[int, int, int, memoryview]  # log time, sequence, channel id, payload
 
 
-def _reordered(
-    messages: Iterator[_Item],
-    slack_ns: int,
-    on_late: Callable[[_Item, int], None],
-) -> Iterator[_Item]:
-    """``messages`` in log-time order, sorted within a window of ``slack_ns``: a message is
-    passed on once one ``slack_ns`` newer has arrived. A message older than one already passed
-    on goes to ``on_late(message, newest log time)`` instead (which may raise)."""
-    heap: list[tuple[int, int, _Item]] = []
-    newest = -(2**63)
-    released = -(2**63)
-    for seq, item in enumerate(messages):
-        t = item[2]
-        if t < released:
-            on_late(item, newest)
-            continue
-        newest = max(newest, t)
-        heapq.heappush(heap, (t, seq, item))
-        while heap[0][0] < newest - slack_ns:
-            released = heap[0][0]
-            yield heapq.heappop(heap)[2]
-    while heap:
-        yield heapq.heappop(heap)[2]
+class _Window:
+    """Messages in log-time order, sorted within a window of ``slack_ns``: a message is passed
+    on once one ``slack_ns`` newer has arrived. A message older than one already passed on goes
+    to ``on_late(message, newest log time)`` instead (which may raise).
+
+    Works a chunk at a time: a batch with no message that late is merged by one sort (the
+    common case, in order or nearly so); otherwise message by message through a heap, which
+    gives the same order and the same late messages.
+    """
+
+    def __init__(self, slack_ns: int, on_late: Callable[[_Item, int], None]) -> None:
+        self.slack = slack_ns
+        self.on_late = on_late
+        self.held: list[_Item] = []  # sorted (a sorted list is also a heap)
+        self.newest = -(2**63)
+        self.released = -(2**63)
+
+    def push(self, batch: list[_Item]) -> list[_Item]:
+        """Add a batch (in file order); returns the messages that can be passed on."""
+        if not batch:
+            return []
+        slack = self.slack
+        newest = self.newest
+        in_window = batch[0][0] >= self.released
+        for item in batch:
+            t = item[0]
+            if t < newest - slack or t < self.released:
+                in_window = False
+                break
+            if t > newest:
+                newest = t
+        held = self.held
+        if in_window:
+            held.extend(batch)
+            held.sort()
+            self.newest = newest
+            cut = bisect.bisect_left(held, newest - slack, key=lambda x: x[0])
+            out = held[:cut]
+            del held[:cut]
+        else:
+            out = []
+            for item in batch:
+                t = item[0]
+                if t < self.released:
+                    self.on_late(item, self.newest)
+                    continue
+                if t > self.newest:
+                    self.newest = t
+                heapq.heappush(held, item)
+                while held[0][0] < self.newest - slack:
+                    out.append(heapq.heappop(held))
+                    self.released = out[-1][0]
+            held.sort()
+        if out:
+            self.released = max(self.released, out[-1][0])
+        return out
+
+    def flush(self) -> list[_Item]:
+        out = sorted(self.held)
+        self.held = []
+        return out
 
 
 def _missing_topics(found: Mapping[str, str], layout: LogLayout, no_tactile: bool) -> list[str]:
@@ -307,9 +382,10 @@ class _Decoders:
 
     def __init__(self) -> None:
         self._factory = DecoderFactory()
-        self._cache: dict[tuple[str, bytes], Callable[[bytes], Any]] = {}
+        self._cache: dict[tuple[str, bytes], Callable[[bytes | memoryview], Any]] = {}
 
-    def get(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
+    def get(self, schema: Schema | None, channel: Channel) -> Callable[[bytes | memoryview], Any]:
+        """A decoder taking the message's bytes (or a view of them)."""
         if schema is None or channel.message_encoding != "cdr" or schema.encoding != "ros2msg":
             enc = "no schema" if schema is None else f"schema encoding {schema.encoding!r}"
             raise VtDataError(
@@ -320,9 +396,15 @@ class _Decoders:
         dec = self._cache.get(key)
         if dec is None:
             text = key[1].decode("utf-8", errors="replace")
-            # Two known layouts decode without the generic decoder: the Robotiq message with
-            # ROS 1 field names (which ROS 2 parsers refuse) and the 100 Hz XELA stream.
-            made = M.robotiq_ft_decoder(text) or M.xela_stream_decoder(text)
+            # Known layouts decode without the generic decoder: the Robotiq message with ROS 1
+            # field names (which ROS 2 parsers refuse), and the three streams that make most of
+            # a log's messages or bytes (XELA at 100 Hz, WrenchStamped at 100 Hz, Image).
+            made = (
+                M.robotiq_ft_decoder(text)
+                or M.xela_stream_decoder(text)
+                or M.wrench_stamped_decoder(text)
+                or M.image_decoder(text)
+            )
             if made is None:
                 # mcap-ros2-support caches decoders by schema id, which is only unique within
                 # one file: give each distinct schema an id of its own
@@ -332,11 +414,16 @@ class _Decoders:
                 try:
                     # its parser prints the failing line before raising; the error says it
                     with contextlib.redirect_stderr(io.StringIO()):
-                        made = self._factory.decoder_for("cdr", unique)
+                        generic = self._factory.decoder_for("cdr", unique)
                 except (McapError, ValueError, KeyError, IndexError, NameError, TypeError) as e:
                     raise VtDataError(
                         f"topic {channel.topic}: schema {schema.name} cannot be parsed ({e})"
                     ) from None
+                assert generic is not None
+
+                def made(data: bytes | memoryview, generic: Any = generic) -> Any:
+                    return generic(bytes(data))
+
             assert made is not None
             dec = self._cache[key] = made
         return dec
@@ -424,12 +511,13 @@ class _Pass:
     total: int
     planned: bool  # progress counts messages (else bytes)
     merge_all: bool
+    pool: Executor | None = None  # worker threads (--jobs N: N - 1 of them), or None
     n_messages: int = 0
     done_bytes: int = 0
     _seen: int = -(2**63)  # newest log time read so far, in file order
     _open_gap: Gap | None = None  # a damaged chunk's gap, open until the next message
     _file_found: dict[str, str] = field(default_factory=dict)
-    _kinds: dict[int, str | None] = field(default_factory=dict)
+    _seq: int = 0  # messages read, for a stable order among equal log times
 
     def run(self, plans: list[_FilePlan]) -> None:
         for plan in plans:
@@ -439,42 +527,19 @@ class _Pass:
         if self.progress is not None:
             self.progress(self.total, self.total)
 
-    def _messages(
-        self, mf: McapFile, source: Iterator[Batch | BadChunk], merged: bool
-    ) -> Iterator[_Item]:
-        """The wanted messages of one file, as (schema, channel, log time, payload). A damaged
-        chunk is a bad record; with ``skip_bad`` its time range becomes a gap in the aligner,
-        and the trials that needed messages from it are skipped."""
-        slack = self.cfg.reorder_ns
-        kinds = self._kinds
-        for item in source:
-            if isinstance(item, BadChunk):
-                where = f"{mf.path}: chunk at offset {item.offset}"
-                lost = "; the records after it cannot be followed" if item.rest_lost else ""
-                self.aligner.bad.reject(f"{where}: {item.reason}{lost}")
-                if merged and item.start_time is not None and item.end_time is not None:
-                    self.aligner.add_gap(item.start_time, item.end_time, where)
-                else:  # file order: from the newest message before it to the next one after
-                    self._open_gap = self.aligner.add_gap(self._seen - slack, None, where)
-                continue
-            channels = mf.channels
-            for cid, t, data in zip(item.channel_ids, item.log_times, item.data, strict=True):
-                if self._open_gap is not None and t + slack >= self._open_gap.lo:
-                    self._open_gap.hi = t + slack
-                    self._open_gap = None
-                if t > self._seen:
-                    self._seen = t
-                kind = kinds.get(cid, "")
-                if kind is None:
-                    continue
-                channel = channels[cid]
-                if kind == "":
-                    kinds[cid] = kind = self._new_channel(mf, channel)
-                    if kind is None:
-                        continue
-                yield mf.schemas.get(channel.schema_id), channel, t, data
+    def _bad_chunk(self, mf: McapFile, item: BadChunk, merged: bool) -> None:
+        """A damaged chunk is a bad record; with ``skip_bad`` its time range becomes a gap in
+        the aligner, and the trials that needed messages from it are skipped."""
+        where = f"{mf.path}: chunk at offset {item.offset}"
+        lost = "; the records after it cannot be followed" if item.rest_lost else ""
+        self.aligner.bad.reject(f"{where}: {item.reason}{lost}")
+        if merged and item.start_time is not None and item.end_time is not None:
+            self.aligner.add_gap(item.start_time, item.end_time, where)
+        else:  # file order: from the newest message before it to the next one after
+            self._open_gap = self.aligner.add_gap(self._seen - self.cfg.reorder_ns, None, where)
 
-    def _new_channel(self, mf: McapFile, channel: Channel) -> str | None:
+    def _kind(self, mf: McapFile, cid: int) -> str | None:
+        channel = mf.channels[cid]
         kind = _kind_of(channel.topic, self.cfg.layout, self._file_found)
         if kind == "tactile" and self.cfg.calibration is None:
             return None  # --no-tactile: the topic is not read at all
@@ -485,16 +550,71 @@ class _Pass:
             self.schemas_used.setdefault(kind, schema.name if schema else channel.message_encoding)
         return kind
 
+    def _wanted(self, mf: McapFile, batch: Batch, kinds: dict[int, str | None]) -> list[_Item]:
+        """The batch's messages on wanted channels as (log time, sequence, channel id,
+        payload); closes an open gap and tracks the newest time read."""
+        slack = self.cfg.reorder_ns
+        times = batch.log_times
+        if self._open_gap is not None:
+            for t in times:
+                if t + slack >= self._open_gap.lo:
+                    self._open_gap.hi = t + slack
+                    self._open_gap = None
+                    break
+        newest = max(times)
+        if newest > self._seen:
+            self._seen = newest
+        out = []
+        seq = self._seq
+        for cid, t, data in zip(batch.channel_ids, times, batch.data, strict=True):
+            kind = kinds.get(cid, "")
+            if kind == "":
+                kind = kinds[cid] = self._kind(mf, cid)
+            if kind is not None:
+                out.append((t, seq, cid, data))
+                seq += 1
+        self._seq = seq
+        return out
+
     def _stream(self, plan: _FilePlan) -> None:
-        """Feed one file's wanted messages to the aligner."""
+        """Feed one file's wanted messages to the aligner, in log-time order."""
         cfg = self.cfg
         path = plan.file.path
         if plan.summary_damage is not None:
             self.aligner.bad.reject(f"{plan.summary_damage}: read without it")
         self._file_found = {}
-        self._kinds = {}
+        kinds: dict[int, str | None] = {}
+        handlers: dict[int, Handler] = {}
         first = True
         n = 0
+        slack = cfg.reorder_ns
+
+        def release(items: list[_Item]) -> None:
+            nonlocal first, n
+            for t, _, cid, data in items:
+                if first:
+                    first = False
+                    if self.aligner.now > t:  # an earlier recording: a break in time
+                        self.aligner.reset()
+                handler = handlers.get(cid)
+                if handler is None:
+                    channel = mf.channels[cid]
+                    handler = handlers[cid] = _handler(
+                        self.aligner,
+                        self.decoders,
+                        kinds[cid] or "",
+                        mf.schemas.get(channel.schema_id),
+                        channel,
+                        f"{path}: {channel.topic}",
+                        cfg,
+                        self.pool,
+                    )
+                handler(t, data)
+                n += 1
+                if self.progress is not None and n % 256 == 0:
+                    done = self.n_messages + n if self.planned else self.done_bytes + f.tell()
+                    self.progress(min(self.total, done), self.total)
+
         with open(path, "rb") as f:
             try:
                 mf = McapFile(path, f, drop_bad_summary=True)
@@ -505,42 +625,26 @@ class _Pass:
                 merged = (
                     summary is not None and indexed and (self.merge_all or _chunks_overlap(summary))
                 )
-                source = mf.merged() if merged else mf.file_order()
-                messages = self._messages(mf, source, merged)
-                if not merged:
 
-                    def late(item: _Item, newest: int) -> None:
-                        if indexed:  # chunks follow in time, their messages do not: merge
-                            raise _NeedsMerge(f"{path}: {item[1].topic}")
-                        t = item[2]
-                        self.aligner.bad.reject(
-                            f"{path}: {item[1].topic} at log time {t}: logged"
-                            f" {(newest - t) / NS:.3f} s after newer messages (out of order by"
-                            f" more than {REORDER_SLACK_S} s)"
-                        )
-
-                    messages = _reordered(messages, cfg.reorder_ns, late)
-                for schema, channel, t, data in messages:
-                    if first:
-                        first = False
-                        if self.aligner.now > t:  # an earlier recording: a break in time
-                            self.aligner.reset()
-                    where = f"{path}: {channel.topic} at log time {t}"
-                    _intake(
-                        self.aligner,
-                        self.decoders,
-                        self._kinds[channel.id] or "",
-                        schema,
-                        channel,
-                        data,
-                        t,
-                        where,
-                        cfg,
+                def late(item: _Item, newest: int) -> None:
+                    topic = mf.channels[item[2]].topic
+                    if indexed:  # the chunks follow in time but their messages do not: merge
+                        raise _NeedsMerge(f"{path}: {topic}")
+                    t = item[0]
+                    self.aligner.bad.reject(
+                        f"{path}: {topic} at log time {t}: logged"
+                        f" {(newest - t) / NS:.3f} s after newer messages (out of order by"
+                        f" more than {REORDER_SLACK_S} s)"
                     )
-                    n += 1
-                    if self.progress is not None and n % 256 == 0:
-                        done = self.n_messages + n if self.planned else self.done_bytes + f.tell()
-                        self.progress(min(self.total, done), self.total)
+
+                window = _Window(slack, late)
+                for item in mf.merged() if merged else mf.file_order(self.pool):
+                    if isinstance(item, BadChunk):
+                        self._bad_chunk(mf, item, merged)
+                        continue
+                    wanted = self._wanted(mf, item, kinds)
+                    release(wanted if merged else window.push(wanted))
+                release(window.flush())
                 if mf.outside_damage is not None:
                     self.aligner.bad.reject(mf.outside_damage)
                 if mf.data_crc == "absent" and not mf.chunk_crcs_all:
@@ -567,6 +671,7 @@ def convert_mcap(
     pre_contact_s: float = PRE_CONTACT_S,
     history_s: float = HISTORY_S,
     max_image_age_s: float = MAX_IMAGE_AGE_S,
+    jobs: int = 1,
 ) -> ConvertReport:
     """Convert ROS 2 MCAP logs (a file, a folder of files, or a rosbag2 folder) to a vt dataset
     at ``out`` (written atomically, ``source="mcap"``).
@@ -576,7 +681,9 @@ def convert_mcap(
     converts logs without the tactile topic, writing NaN. ``progress(done, total)`` counts
     messages, planned from each file's summary (bytes when a file has no statistics).
     Provenance holds the arguments, the calibration, the topics and schemas used, and the
-    sha256 of every input file.
+    sha256 of every input file. ``jobs`` > 1 runs ``jobs - 1`` worker threads beside the reader
+    (decompression and CRCs of the next chunks, resizing camera frames, hashing the inputs):
+    the result is the same for every ``jobs``.
     """
     t_start = time.perf_counter()
     path = Path(path)
@@ -592,6 +699,41 @@ def convert_mcap(
             raise VtDataError(f"{label} is {v!r}, expected a positive number of seconds")
     if image_size < 1:
         raise VtDataError(f"image_size is {image_size}, expected a positive number of pixels")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise VtDataError(f"jobs is {jobs!r}, expected a whole number >= 1")
+    with contextlib.ExitStack() as stack:
+        pool = None if jobs == 1 else stack.enter_context(ThreadPoolExecutor(jobs - 1))
+        return _convert(
+            path,
+            out,
+            layout,
+            calibration,
+            no_tactile,
+            skip_bad,
+            image_size,
+            progress,
+            name,
+            (tolerance_s, pre_contact_s, history_s, max_image_age_s),
+            pool,
+            t_start,
+        )
+
+
+def _convert(
+    path: Path,
+    out: Path,
+    layout: LogLayout,
+    calibration: XelaCalibration | str | os.PathLike[str] | None,
+    no_tactile: bool,
+    skip_bad: bool,
+    image_size: int,
+    progress: Progress | None,
+    name: str | None,
+    times_s: tuple[float, float, float, float],
+    pool: Executor | None,
+    t_start: float,
+) -> ConvertReport:
+    tolerance_s, pre_contact_s, history_s, max_image_age_s = times_s
     calib: XelaCalibration | None = None
     calib_sha: str | None = None
     if not no_tactile:
@@ -604,6 +746,10 @@ def convert_mcap(
     files, extra = _log_files(path)
     for lf in files:
         _check_complete(lf.path)
+    hashing = {
+        lf.name: (pool.submit(file_sha256, lf.path) if pool is not None else None)
+        for lf in files + extra
+    }
     cfg = AlignSettings(
         layout=layout,
         calibration=calib,
@@ -644,6 +790,7 @@ def convert_mcap(
             total=total,
             planned=planned,
             merge_all=merge_all,
+            pool=pool,
         )
         run.run(plans)
         return run, bad, collector
@@ -679,7 +826,10 @@ def convert_mcap(
     if collector.n_samples == 0:
         raise VtDataError(f"{path}: no trial could be converted ({bad.n_skipped} skipped)")
 
-    inputs = {lf.name: file_sha256(lf.path) for lf in files + extra}
+    inputs = {
+        lf.name: file_sha256(lf.path) if (h := hashing[lf.name]) is None else h.result()
+        for lf in files + extra
+    }
     n_bytes = sum(lf.path.stat().st_size for lf in files + extra)
     provenance: dict[str, Any] = {
         "converter": "vt convert mcap",

@@ -20,6 +20,7 @@ import bisect
 import math
 import struct
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -121,6 +122,9 @@ def parse_event(payload: dict[str, Any], where: str, logged_at: int) -> Event | 
     )
 
 
+TRIM_EVERY_NS = NS // 4  # buffers are trimmed after this much log time (or a resolved trial)
+
+
 class _Buffer:
     """Messages of one stream in log-time order, trimmed from the front."""
 
@@ -128,7 +132,6 @@ class _Buffer:
         self.times: list[int] = []
         self.items: list[Any] = []
         self._start = 0  # entries before this index are dropped
-        self.dropped_before = -(2**63)  # messages older than this may be gone
 
     def add(self, t: int, item: Any) -> None:
         if not self.times or t >= self.times[-1]:
@@ -144,7 +147,6 @@ class _Buffer:
         return self.times[-1] if len(self.times) > self._start else None
 
     def trim(self, keep_from: int) -> None:
-        self.dropped_before = max(self.dropped_before, keep_from)
         start = bisect.bisect_left(self.times, keep_from, lo=self._start)
         for j in range(self._start, start):
             self.items[j] = None  # free the message now; the list slot goes at compaction
@@ -176,7 +178,7 @@ class _Buffer:
         return best
 
 
-@dataclass
+@dataclass(slots=True)
 class Lazy:
     """A message kept undecoded until a trial needs it."""
 
@@ -198,7 +200,7 @@ class Lazy:
         return self.value
 
 
-@dataclass
+@dataclass(slots=True)
 class Frame:
     """A camera frame: the image, its size, kept at full size only until it is cropped."""
 
@@ -207,6 +209,7 @@ class Frame:
     small: np.ndarray | None = None  # cropped and resized, uint8 [S, S, 3]
     lazy: Lazy | None = None  # compressed frames are decoded on use
     error: str | None = None
+    pending: Future[Frame] | None = None  # being cropped and resized in a worker thread
 
 
 @dataclass
@@ -245,16 +248,19 @@ class Aligner:
     gaps: list[Gap] = field(default_factory=list)
     now: int = -(2**62)
     n_events: int = 0
+    _next_trim: int = -(2**62)
 
     # -- intake
 
-    def add(self, kind: str, t: int, item: Any, where: str) -> None:
+    def add(self, kind: str, t: int, item: Any, where_topic: str) -> None:
+        """Add one message of stream ``kind`` at log time ``t``; ``where_topic`` names the file
+        and topic for an error."""
         buf = self.buffers[kind]
         last = buf.last_time
         if last is not None and t < last - self.cfg.reorder_ns:
             self.bad.reject(
-                f"{where}: logged after a message {(last - t) / NS:.3f} s newer on the same"
-                f" topic (out of order by more than {REORDER_SLACK_S} s)"
+                f"{where_topic} at log time {t}: logged after a message {(last - t) / NS:.3f} s"
+                f" newer on the same topic (out of order by more than {REORDER_SLACK_S} s)"
             )
             return
         buf.add(t, item)
@@ -276,8 +282,13 @@ class Aligner:
         if t > self.now:
             self.now = t
         wait = self.cfg.tolerance_ns + self.cfg.reorder_ns
+        resolved = False
         while self.pending and self.pending[0].t_end + wait < self.now:
             self._resolve(self.pending.pop(0))
+            resolved = True
+        if not resolved and self.now < self._next_trim:
+            return  # trimming a few times per second of log keeps memory flat, and is cheap
+        self._next_trim = self.now + TRIM_EVERY_NS
         keep_from = self.now - self.cfg.history_ns
         if self.pending:  # keep what the waiting trials will need
             lookback = max(self.cfg.max_image_age_ns, self.cfg.pre_contact_ns)
@@ -297,6 +308,7 @@ class Aligner:
             self.buffers[k] = _Buffer()
         self.gaps = []
         self.now = -(2**62)
+        self._next_trim = -(2**62)
 
     # -- slicing one trial
 
@@ -339,11 +351,12 @@ class Aligner:
         cam = self.buffers["image"]
         j = cam.last_before(e.t_contact, e.t_contact - cfg.max_image_age_ns)
         if j is None:
-            self._check_kept(e, "image", e.t_contact - cfg.max_image_age_ns)
+            self._check_kept(e, e.t_contact - cfg.max_image_age_ns)
             raise _TrialError(
                 f"no camera frame in the {cfg.max_image_age_ns / NS:g} s before contact"
                 f" (t_contact {e.t_contact})"
             )
+        self._check_kept(e, cam.times[j])
         frame: Frame = cam.items[j]
         small, crop = self._frame_image(frame)
         x0, y0, side = crop
@@ -380,6 +393,15 @@ class Aligner:
         }
 
     def _frame_image(self, frame: Frame) -> tuple[np.ndarray, tuple[int, int, int]]:
+        if frame.pending is not None:
+            done = frame.pending.result()
+            frame.width, frame.height, frame.small, frame.error = (
+                done.width,
+                done.height,
+                done.small,
+                done.error,
+            )
+            frame.pending = None
         crop = self.cfg.layout.crop or centred_square(frame.width, frame.height)
         if frame.small is None:
             if frame.error is None and frame.lazy is not None:
@@ -395,10 +417,11 @@ class Aligner:
         assert frame.small is not None
         return frame.small, crop
 
-    def _check_kept(self, e: Event, kind: str, since: int) -> None:
-        """Raise when messages of ``kind`` from ``since`` on may already have been dropped:
-        the event came too late for the history the converter keeps."""
-        if since < self.buffers[kind].dropped_before:
+    def _check_kept(self, e: Event, since: int) -> None:
+        """Raise when the trial needs messages from ``since`` on, more than ``history_s``
+        before its event was logged: the converter keeps only that much (so that memory does
+        not grow with the log), whatever else happens to be still in memory."""
+        if since < e.logged_at - self.cfg.history_ns:
             raise _TrialError(
                 f"the event was logged {(e.logged_at - e.t_contact) / NS:.1f} s after its"
                 f" contact, and the messages it needs are older than the"
@@ -407,7 +430,7 @@ class Aligner:
 
     def _pre_contact(self, kind: str, e: Event, topic: str) -> np.ndarray:
         start = e.t_contact - self.cfg.pre_contact_ns
-        self._check_kept(e, kind, start)
+        self._check_kept(e, start)
         idx = self.buffers[kind].between(start, e.t_contact)
         if len(idx) == 0:
             raise _TrialError(
@@ -424,7 +447,7 @@ class Aligner:
         buf = self.buffers[kind]
         idx = []
         for name, t in times:
-            self._check_kept(e, kind, t - self.cfg.tolerance_ns)
+            self._check_kept(e, t - self.cfg.tolerance_ns)
             j = buf.nearest(t, self.cfg.tolerance_ns)
             if j is None:
                 raise _TrialError(

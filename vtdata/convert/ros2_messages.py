@@ -135,7 +135,7 @@ def image_rgb(msg: Any) -> np.ndarray:
     data = msg.data
     buf = (
         np.frombuffer(data, dtype=np.uint8)
-        if isinstance(data, bytes | bytearray)
+        if isinstance(data, bytes | bytearray | memoryview)
         else np.asarray(data, dtype=np.uint8)
     )
     if h <= 0 or w <= 0 or step < w * channels or buf.size < step * h:
@@ -182,7 +182,7 @@ def wrench_values(msg: Any) -> np.ndarray:
 _ROBOTIQ_FIELD = re.compile(r"^(float32|float64)\s+([FfMm])([xyz])\s*$")
 
 
-def robotiq_ft_decoder(schema_text: str) -> Callable[[bytes], Any] | None:
+def robotiq_ft_decoder(schema_text: str) -> Callable[[bytes | memoryview], Any] | None:
     """A decoder for the Robotiq ``ft_sensor`` message when the schema is exactly its six
     fields (``float32 Fx Fy Fz Mx My Mz``), else None.
 
@@ -205,7 +205,7 @@ def robotiq_ft_decoder(schema_text: str) -> Callable[[bytes], Any] | None:
     code = kinds[0]
     size = struct.calcsize(code) * 6
 
-    def decode(data: bytes) -> Any:
+    def decode(data: bytes | memoryview) -> Any:
         if len(data) < 4 + size:
             raise ValueError(f"ft_sensor message of {len(data)} bytes, expected {4 + size}")
         order = "<" if data[1] & 1 else ">"
@@ -251,7 +251,7 @@ _XELA_LAYOUT = {
 }
 
 
-def xela_stream_decoder(schema_text: str) -> Callable[[bytes], Any] | None:
+def xela_stream_decoder(schema_text: str) -> Callable[[bytes | memoryview], Any] | None:
     """A fast decoder for ``xela_server_ros2/msg/SensStream`` when the schema has exactly the
     package's layout (taxels uint16 or int16), else None.
 
@@ -269,13 +269,13 @@ def xela_stream_decoder(schema_text: str) -> Callable[[bytes], Any] | None:
         return None
     taxel_code = "u2" if kinds == {"uint16"} else "i2"
 
-    def decode(data: bytes) -> Any:
+    def decode(data: bytes | memoryview) -> Any:
         try:
             return walk(data)
         except (struct.error, ValueError, IndexError):
             raise ValueError(f"tactile message of {len(data)} bytes is cut short") from None
 
-    def walk(data: bytes) -> Any:
+    def walk(data: bytes | memoryview) -> Any:
         order = "<" if data[1] & 1 else ">"
         u32 = struct.Struct(order + "I")
         f64 = struct.Struct(order + "d")
@@ -311,6 +311,129 @@ def xela_stream_decoder(schema_text: str) -> Callable[[bytes], Any] | None:
                 SimpleNamespace(message=message, time=t, model=model, sensor_pos=pos, counts=counts)
             )
         return SimpleNamespace(sensors=sensors)
+
+    return decode
+
+
+_HEADER_LAYOUT = {
+    "Header": [("Time", "stamp"), ("string", "frame_id")],
+    "Time": [("int32", "sec"), ("uint32", "nanosec")],
+}
+_IMAGE_LAYOUT = {
+    "": [
+        ("Header", "header"),
+        ("uint32", "height"),
+        ("uint32", "width"),
+        ("string", "encoding"),
+        ("uint8", "is_bigendian"),
+        ("uint32", "step"),
+        ("uint8[]", "data"),
+    ],
+    **_HEADER_LAYOUT,
+}
+_WRENCH_LAYOUT = {
+    "": [("Header", "header"), ("Wrench", "wrench")],
+    "Wrench": [("Vector3", "force"), ("Vector3", "torque")],
+    "Vector3": [("float64", "x"), ("float64", "y"), ("float64", "z")],
+    **_HEADER_LAYOUT,
+}
+
+
+class _Cdr:
+    """A cursor over one CDR message: alignment counts from the end of the 4-byte
+    encapsulation header, whose second byte gives the byte order."""
+
+    def __init__(self, data: bytes | memoryview) -> None:
+        if len(data) < 4:
+            raise ValueError(f"message of {len(data)} bytes is cut short")
+        self.data = data
+        self.order = "<" if data[1] & 1 else ">"
+        self.off = 4
+
+    def _align(self, n: int) -> None:
+        self.off += (-(self.off - 4)) % n
+
+    def u32(self) -> int:
+        self._align(4)
+        (v,) = struct.unpack_from(self.order + "I", self.data, self.off)
+        self.off += 4
+        return int(v)
+
+    def u8(self) -> int:
+        v = self.data[self.off]
+        self.off += 1
+        return int(v)
+
+    def string(self) -> str:
+        n = self.u32()
+        end = self.off + n
+        if n < 1 or end > len(self.data):
+            raise ValueError("a string runs past the message")
+        text = bytes(self.data[self.off : end - 1]).decode("utf-8", "replace")
+        self.off = end
+        return text
+
+    def f64s(self, n: int) -> tuple[float, ...]:
+        self._align(8)
+        v = struct.unpack_from(f"{self.order}{n}d", self.data, self.off)
+        self.off += 8 * n
+        return tuple(float(x) for x in v)
+
+    def header(self) -> None:
+        self.u32()
+        self.u32()
+        self.string()
+
+
+def image_decoder(schema_text: str) -> Callable[[bytes | memoryview], Any] | None:
+    """A decoder for ``sensor_msgs/msg/Image`` when the schema has exactly its layout, else
+    None. The pixels come back as a view of the message (no copy); the generic decoder copies
+    them and walks every field in Python (tests compare the two)."""
+    if _msgdef_sections(schema_text) != _IMAGE_LAYOUT:
+        return None
+
+    def decode(data: bytes | memoryview) -> Any:
+        try:
+            c = _Cdr(data)
+            c.header()
+            height, width = c.u32(), c.u32()
+            encoding = c.string()
+            is_bigendian = c.u8()
+            step = c.u32()
+            n = c.u32()
+        except (struct.error, IndexError):
+            raise ValueError(f"image message of {len(data)} bytes is cut short") from None
+        if c.off + n > len(data):
+            raise ValueError(f"image message of {len(data)} bytes holds less than its {n} pixels")
+        pixels = memoryview(data)[c.off : c.off + n]
+        return SimpleNamespace(
+            height=height,
+            width=width,
+            encoding=encoding,
+            is_bigendian=is_bigendian,
+            step=step,
+            data=pixels,
+        )
+
+    return decode
+
+
+def wrench_stamped_decoder(schema_text: str) -> Callable[[bytes | memoryview], Any] | None:
+    """A decoder for ``geometry_msgs/msg/WrenchStamped`` when the schema has exactly its
+    layout, else None (the 100 Hz F/T stream; tests compare it with the generic decoder)."""
+    if _msgdef_sections(schema_text) != _WRENCH_LAYOUT:
+        return None
+
+    def decode(data: bytes | memoryview) -> Any:
+        try:
+            c = _Cdr(data)
+            c.header()
+            fx, fy, fz, tx, ty, tz = c.f64s(6)
+        except (struct.error, IndexError):
+            raise ValueError(f"wrench message of {len(data)} bytes is cut short") from None
+        force = SimpleNamespace(x=fx, y=fy, z=fz)
+        torque = SimpleNamespace(x=tx, y=ty, z=tz)
+        return SimpleNamespace(wrench=SimpleNamespace(force=force, torque=torque))
 
     return decode
 

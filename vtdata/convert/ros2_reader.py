@@ -24,7 +24,9 @@ from __future__ import annotations
 import heapq
 import struct
 import zlib
-from collections.abc import Iterator
+from collections import deque
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -133,6 +135,10 @@ def _channel(buf: bytes | memoryview, off: int, end: int) -> Channel:
     )
 
 
+def _ready(item: Batch | BadChunk | None) -> Callable[[], Batch | BadChunk | None]:
+    return lambda: item
+
+
 class McapFile:
     """One MCAP file open for reading, its footer and summary checked.
 
@@ -211,6 +217,11 @@ class McapFile:
     def _chunk(self, offset: int, body: bytes) -> Batch:
         """The messages of the Chunk record at ``offset`` whose body (after opcode and length)
         is ``body``; raises :class:`_Damage`."""
+        return self._records(offset, self._unpack(offset, body))
+
+    def _unpack(self, offset: int, body: bytes) -> bytes:
+        """A chunk's records, decompressed and checked against its CRC (zstd, lz4 and zlib
+        release the GIL: this part can run in a worker thread)."""
         try:
             _start, _end, size, crc, n = _CHUNK_HEAD.unpack_from(body, 0)
             compression = bytes(body[32 : 32 + n]).decode("utf-8")
@@ -253,7 +264,7 @@ class McapFile:
                 raise _Damage(
                     offset, f"chunk CRC mismatch (stored {crc:#010x}, computed {got:#010x})"
                 )
-        return self._records(offset, data)
+        return bytes(data)
 
     def _records(self, offset: int, data: bytes) -> Batch:
         """Parse the records inside an uncompressed chunk."""
@@ -335,10 +346,27 @@ class McapFile:
 
     # -- whole file
 
-    def file_order(self) -> Iterator[Batch | BadChunk]:
+    def file_order(self, pool: Executor | None = None) -> Iterator[Batch | BadChunk]:
         """Every message in file order, chunk by chunk, with the data-section CRC checked at
         DataEnd (``self.data_crc`` says the outcome; a mismatch raises :class:`VtDataError`
-        unless every chunk carried and passed its own CRC, see :attr:`outside_damage`)."""
+        unless every chunk carried and passed its own CRC, see :attr:`outside_damage`). With a
+        ``pool``, the next chunks are decompressed and checked in its threads meanwhile."""
+        queue: deque[Callable[[], Batch | BadChunk | None]] = deque()
+        depth = 0 if pool is None else 2  # chunks in flight: memory stays a few chunks
+        for make in self._file_order(pool):
+            queue.append(make)
+            while len(queue) > depth:
+                item = queue.popleft()()
+                if item is not None:
+                    yield item
+        while queue:
+            item = queue.popleft()()
+            if item is not None:
+                yield item
+
+    def _file_order(self, pool: Executor | None) -> Iterator[Callable[[], Batch | BadChunk | None]]:
+        """:meth:`file_order`'s records, each as a function giving its batch (or damage);
+        the DataEnd verdict comes last, once every chunk before it is resolved."""
         f = self._f
         f.seek(0)
         magic = f.read(len(MAGIC))
@@ -367,7 +395,8 @@ class McapFile:
             except _Damage as d:
                 # the records cannot be followed: resume at the next indexed chunk, if any
                 later = sorted(o for o in index if o > pos)
-                yield self._bad(d, index, rest_lost=not later)
+                bad = self._bad(d, index, rest_lost=not later)
+                yield _ready(bad)
                 if not later:
                     self.data_crc = "not checked"
                     return
@@ -378,26 +407,35 @@ class McapFile:
             if op == OP_DATA_END:
                 body = f.read(length)
                 (stored,) = _U32.unpack_from(body, 0) if length >= 4 else (0,)
-                self._data_crc_verdict(pos, stored, crc if crc_valid else None)
+                computed = crc if crc_valid else None
+
+                def verdict(
+                    pos: int = pos, stored: int = stored, got: int | None = computed
+                ) -> None:
+                    self._data_crc_verdict(pos, stored, got)
+
+                yield verdict
                 break
             body = f.read(length)
             crc = zlib.crc32(body, zlib.crc32(head, crc))
             if op == OP_CHUNK:
                 self.chunk_offsets.add(pos)
-                try:
-                    yield self._chunk(pos, body)
-                except _Damage as d:
-                    yield self._bad(d, index)
+                if pool is None:
+                    try:
+                        batch: Batch | BadChunk = self._chunk(pos, body)
+                    except _Damage as d:
+                        batch = self._bad(d, index)
+                    yield _ready(batch)
+                else:
+                    yield self._later(pos, pool.submit(self._unpack, pos, body), index)
             elif op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
                 if op == OP_MESSAGE:  # outside a chunk: only the data-section CRC covers it
                     self.chunk_crcs_all = False
                 try:
-                    batch = self._records(pos, head + body)
+                    one: Batch | BadChunk | None = self._records(pos, head + body)
                 except _Damage as d:
-                    yield self._bad(d, index)
-                else:
-                    if batch.channel_ids:
-                        yield batch
+                    one = self._bad(d, index)
+                yield _ready(None if isinstance(one, Batch) and not one.channel_ids else one)
             elif op == OP_FOOTER:
                 raise self.error(pos, "the file has no DataEnd record before its footer")
             pos += 9 + length
@@ -408,6 +446,17 @@ class McapFile:
                 "the chunk index lists a chunk here that the data section does not hold:"
                 " the file is damaged",
             )
+
+    def _later(
+        self, pos: int, unpacked: Future[bytes], index: dict[int, ChunkIndex]
+    ) -> Callable[[], Batch | BadChunk]:
+        def finish() -> Batch | BadChunk:
+            try:
+                return self._records(pos, unpacked.result())
+            except _Damage as d:
+                return self._bad(d, index)
+
+        return finish
 
     def merged(self) -> Iterator[Batch | BadChunk]:
         """Every message in log-time order, merging chunks through the chunk index (the file
