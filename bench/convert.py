@@ -1,13 +1,17 @@
 """Converter throughput and memory: ``python bench/convert.py [--scale S] [--trials N]``.
 
 Prints, for ``vt convert ycbusr`` (sim-ycbusr written in the raw layout) and ``vt convert mcap``
-(sim-vtgp written as ROS 2 logs):
+(sim-vtgp written as ROS 2 logs, 640x480 rgb8 camera at 30 Hz, F/T and tactile at 100 Hz):
 
 * samples per second and input MB per second, each next to the sha256 throughput over the same
-  files measured in the same run (reading and hashing the bytes: a floor no converter beats);
+  files measured in the same run (reading and hashing the bytes: a floor no converter beats).
+  MCAP is measured on two logs of the same trials: uncompressed chunks (what ``ros2 bag record``
+  writes by default; an hour of 640x480 rgb8 at 15 Hz is about 50 GB) and zstd chunks (the
+  simulated frames compress about 20x, far more than a real camera's), each with ``jobs`` 1
+  and 2 (``--jobs``: worker threads);
 * the peak resident memory of a fresh process converting a log of N trials and the same trials
   with the arm idling at its viewpoint between them, camera streaming, so that the log is 4x as
-  long. The converter streams, so the two peaks should match (ratio near 1).
+  long (with ``--jobs 2``). The converter streams, so the two peaks should match (ratio near 1).
 
 Machines here are shared and noisy: compare the ratios, not the absolute figures.
 """
@@ -17,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -43,7 +48,7 @@ def hwm_mb():
 from vtdata.convert.ros2 import convert_mcap
 before = hwm_mb()
 t = time.perf_counter()
-r = convert_mcap(sys.argv[1], sys.argv[2])
+r = convert_mcap(sys.argv[1], sys.argv[2], jobs=int(sys.argv[3]))
 print(json.dumps({"seconds": time.perf_counter() - t, "n_samples": r.n_samples,
                   "rss_before_mb": before, "peak_rss_mb": hwm_mb()}))
 """
@@ -85,13 +90,13 @@ def _duration_s(files: list[Path]) -> float:
     return 0.0 if start is None or end is None else (end - start) / 1e9
 
 
-def _peak_rss(log_dir: Path, out: Path) -> dict:
+def _peak_rss(log_dir: Path, out: Path, jobs: int) -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(
         [str(Path(__file__).resolve().parents[1]), env.get("PYTHONPATH", "")]
     )
     res = subprocess.run(
-        [sys.executable, "-c", _CHILD, str(log_dir), str(out)],
+        [sys.executable, "-c", _CHILD, str(log_dir), str(out), str(jobs)],
         capture_output=True,
         text=True,
         check=True,
@@ -107,6 +112,16 @@ def main() -> None:
         "--trials", type=int, default=30, help="trials in the 1x memory log (default 30)"
     )
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--trials-per-file", type=int, default=100, help="MCAP trials per file (default 100)"
+    )
+    ap.add_argument(
+        "--plain-trials",
+        type=int,
+        default=200,
+        help="trials in the uncompressed MCAP log (default 200, about 0.6 GB)",
+    )
+    ap.add_argument("--jobs", type=int, default=2, help="--jobs for the memory runs (default 2)")
     args = ap.parse_args()
 
     with tempfile.TemporaryDirectory(prefix="vt-bench-convert-") as tmp_name:
@@ -122,13 +137,23 @@ def main() -> None:
         sim = simulate("sim-vtgp", seed=args.seed, scale=args.scale)
         logs = tmp / "logs"
         t = time.perf_counter()
-        write_mcap_logs(sim, logs, seed=args.seed)
+        write_mcap_logs(sim, logs, seed=args.seed, trials_per_file=args.trials_per_file)
         write_s = time.perf_counter() - t
         print(f"write_mcap_logs: {sim.n_samples} trials in {write_s:.2f} s")
-        ref = _hash_rate(_files(logs))
-        t = time.perf_counter()
-        r = convert_mcap(logs, tmp / "mcap.h5")
-        _throughput("convert mcap", r.n_samples, r.n_input_bytes, time.perf_counter() - t, ref)
+        plain = tmp / "plain"
+        part = sim.subset(np.arange(min(sim.n_samples, args.plain_trials)))
+        write_mcap_logs(
+            part, plain, seed=args.seed, trials_per_file=args.trials_per_file, compression="none"
+        )
+        for label, d in (("zstd chunks", logs), ("uncompressed chunks", plain)):
+            ref = _hash_rate(_files(d))
+            for jobs in (1, 2):
+                t = time.perf_counter()
+                r = convert_mcap(d, tmp / "mcap.h5", jobs=jobs)
+                seconds = time.perf_counter() - t
+                name = f"convert mcap, {label}, --jobs {jobs}"
+                _throughput(name, r.n_samples, r.n_input_bytes, seconds, ref)
+        shutil.rmtree(plain)
 
         # Memory, two ways of making a log 4x as long: 4x the trials (the output grows by
         # one 88x88 image and a few numbers per trial), and the same trials with the arm
@@ -151,7 +176,7 @@ def main() -> None:
                 write_mcap_logs(part, d, seed=args.seed, idle_s=idle)
             files = sorted(d.glob("*.mcap"))
             size = sum(f.stat().st_size for f in files)
-            res = _peak_rss(d, tmp / (d.name + ".h5"))
+            res = _peak_rss(d, tmp / (d.name + ".h5"), args.jobs)
             peaks[label] = res
             print(
                 f"{label}: {part.n_samples} trials, {_duration_s(files):.0f} s of log,"

@@ -131,47 +131,47 @@ class _Buffer:
     def __init__(self) -> None:
         self.times: list[int] = []
         self.items: list[Any] = []
-        self._start = 0  # entries before this index are dropped
+        self.start = 0  # entries before this index are dropped
 
     def add(self, t: int, item: Any) -> None:
         if not self.times or t >= self.times[-1]:
             self.times.append(t)
             self.items.append(item)
         else:  # slightly late: keep the order
-            j = bisect.bisect_right(self.times, t, lo=self._start)
+            j = bisect.bisect_right(self.times, t, lo=self.start)
             self.times.insert(j, t)
             self.items.insert(j, item)
 
     @property
     def last_time(self) -> int | None:
-        return self.times[-1] if len(self.times) > self._start else None
+        return self.times[-1] if len(self.times) > self.start else None
 
     def trim(self, keep_from: int) -> None:
-        start = bisect.bisect_left(self.times, keep_from, lo=self._start)
-        for j in range(self._start, start):
+        start = bisect.bisect_left(self.times, keep_from, lo=self.start)
+        for j in range(self.start, start):
             self.items[j] = None  # free the message now; the list slot goes at compaction
-        self._start = start
-        if self._start > 1024 and self._start * 2 > len(self.times):
-            del self.times[: self._start]
-            del self.items[: self._start]
-            self._start = 0
+        self.start = start
+        if self.start > 1024 and self.start * 2 > len(self.times):
+            del self.times[: self.start]
+            del self.items[: self.start]
+            self.start = 0
 
     def last_before(self, t: int, not_before: int) -> int | None:
-        j = bisect.bisect_left(self.times, t, lo=self._start) - 1
-        return j if j >= self._start and self.times[j] >= not_before else None
+        j = bisect.bisect_left(self.times, t, lo=self.start) - 1
+        return j if j >= self.start and self.times[j] >= not_before else None
 
     def between(self, a: int, b: int) -> range:
         """Indices of the messages with a <= t < b."""
         return range(
-            bisect.bisect_left(self.times, a, lo=self._start),
-            bisect.bisect_left(self.times, b, lo=self._start),
+            bisect.bisect_left(self.times, a, lo=self.start),
+            bisect.bisect_left(self.times, b, lo=self.start),
         )
 
     def nearest(self, t: int, tolerance: int) -> int | None:
-        j = bisect.bisect_left(self.times, t, lo=self._start)
+        j = bisect.bisect_left(self.times, t, lo=self.start)
         best = None
         for c in (j - 1, j):
-            if self._start <= c < len(self.times):
+            if self.start <= c < len(self.times):
                 d = abs(self.times[c] - t)
                 if d <= tolerance and (best is None or d < abs(self.times[best] - t)):
                     best = c
@@ -249,6 +249,10 @@ class Aligner:
     now: int = -(2**62)
     n_events: int = 0
     _next_trim: int = -(2**62)
+    _wait: int = 0  # tolerance + reorder slack: a trial resolves once the log is this past t_end
+
+    def __post_init__(self) -> None:
+        self._wait = self.cfg.tolerance_ns + self.cfg.reorder_ns
 
     # -- intake
 
@@ -256,15 +260,22 @@ class Aligner:
         """Add one message of stream ``kind`` at log time ``t``; ``where_topic`` names the file
         and topic for an error."""
         buf = self.buffers[kind]
-        last = buf.last_time
-        if last is not None and t < last - self.cfg.reorder_ns:
+        times = buf.times
+        if len(times) > buf.start and t < times[-1] - self.cfg.reorder_ns:
             self.bad.reject(
-                f"{where_topic} at log time {t}: logged after a message {(last - t) / NS:.3f} s"
-                f" newer on the same topic (out of order by more than {REORDER_SLACK_S} s)"
+                f"{where_topic} at log time {t}: logged after a message"
+                f" {(times[-1] - t) / NS:.3f} s newer on the same topic (out of order by more"
+                f" than {REORDER_SLACK_S} s)"
             )
             return
         buf.add(t, item)
-        self._advance(t)
+        if t > self.now:
+            self.now = t
+        # most messages resolve nothing and trim nothing: skip the call then
+        if self.now >= self._next_trim or (
+            self.pending and self.pending[0].t_end + self._wait < self.now
+        ):
+            self._advance(t)
 
     def add_gap(self, lo: int, hi: int | None, where: str) -> Gap:
         """Messages from ``lo`` to ``hi`` are lost: a trial that needs any of them is a bad

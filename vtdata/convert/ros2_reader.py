@@ -219,7 +219,7 @@ class McapFile:
         is ``body``; raises :class:`_Damage`."""
         return self._records(offset, self._unpack(offset, body))
 
-    def _unpack(self, offset: int, body: bytes) -> bytes:
+    def _unpack(self, offset: int, body: bytes) -> bytes | memoryview:
         """A chunk's records, decompressed and checked against its CRC (zstd, lz4 and zlib
         release the GIL: this part can run in a worker thread)."""
         try:
@@ -236,7 +236,8 @@ class McapFile:
             )
         if size > MAX_CHUNK_BYTES:
             raise _Damage(offset, f"the chunk claims {size} bytes uncompressed")
-        records = body[first:]
+        records = memoryview(body)[first:]  # no copy
+        data: bytes | memoryview
         try:
             if compression == "zstd":
                 data = zstandard.ZstdDecompressor().decompress(records, max_output_size=size)
@@ -250,7 +251,7 @@ class McapFile:
                 raise _Damage(offset, f"unknown chunk compression {compression!r}")
         except _Damage:
             raise
-        except Exception as e:  # zstd and lz4 raise their own error types on damaged frames
+        except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError) as e:  # lz4: Runtime
             raise _Damage(offset, f"{compression} decompression failed ({e})") from None
         if len(data) != size:
             raise _Damage(
@@ -264,9 +265,9 @@ class McapFile:
                 raise _Damage(
                     offset, f"chunk CRC mismatch (stored {crc:#010x}, computed {got:#010x})"
                 )
-        return bytes(data)
+        return data
 
-    def _records(self, offset: int, data: bytes) -> Batch:
+    def _records(self, offset: int, data: bytes | memoryview) -> Batch:
         """Parse the records inside an uncompressed chunk."""
         batch = Batch(offset)
         ids, times, payloads = batch.channel_ids, batch.log_times, batch.data
@@ -448,7 +449,7 @@ class McapFile:
             )
 
     def _later(
-        self, pos: int, unpacked: Future[bytes], index: dict[int, ChunkIndex]
+        self, pos: int, unpacked: Future[bytes | memoryview], index: dict[int, ChunkIndex]
     ) -> Callable[[], Batch | BadChunk]:
         def finish() -> Batch | BadChunk:
             try:
