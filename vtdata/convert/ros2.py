@@ -86,7 +86,7 @@ from vtdata.convert.ros2_layout import (
     LogLayout,
     centred_square,
 )
-from vtdata.convert.ros2_reader import BadChunk, Batch, McapFile
+from vtdata.convert.ros2_reader import BadChunk, Batch, ChunkRereader, McapFile
 from vtdata.convert.ros2_writer import write_mcap_logs
 from vtdata.convert.samples import SampleCollector
 from vtdata.errors import VtDataError
@@ -121,7 +121,8 @@ def _kind_of(topic: str, layout: LogLayout, file_found: Mapping[str, str]) -> st
     return None
 
 
-Handler = Callable[[int, memoryview], None]  # (log time, payload) -> None
+# (log time, payload, chunk offset, offset in the chunk) -> None
+Handler = Callable[[int, memoryview, int, int], None]
 _IMAGES_IN_FLIGHT = 4  # camera frames queued for the worker threads at most
 
 
@@ -134,13 +135,15 @@ def _handler(
     where_topic: str,
     cfg: AlignSettings,
     pool: Executor | None,
+    rereader: ChunkRereader,
+    path: Path,
 ) -> Handler:
     """What to do with each message of one channel: events parsed now, camera frames cropped
     and resized now (raw frames are large), F/T and tactile messages kept undecoded until a
     trial needs them (as a copy: a view would keep its whole chunk in memory)."""
     if kind == "events":
 
-        def on_event(t: int, payload: memoryview) -> None:
+        def on_event(t: int, payload: memoryview, chunk: int, start: int) -> None:
             where = f"{where_topic} at log time {t}"
             data = bytes(payload)
             try:
@@ -164,7 +167,7 @@ def _handler(
     if kind == "image":
         if type_name.endswith("CompressedImage"):
 
-            def on_compressed(t: int, payload: memoryview) -> None:
+            def on_compressed(t: int, payload: memoryview, chunk: int, start: int) -> None:
                 lazy = Lazy(bytes(payload), decode, M.compressed_image_rgb)
                 add(kind, t, Frame(width=0, height=0, lazy=lazy), where_topic)
 
@@ -189,8 +192,15 @@ def _handler(
 
         in_flight: deque[Future[Frame]] = deque()
 
-        def on_image(t: int, payload: memoryview) -> None:
-            if pool is None:
+        def on_image(t: int, payload: memoryview, chunk: int, start: int) -> None:
+            if chunk >= 0:  # decoded only if a trial takes it: keep its place in the file
+                n = len(payload)
+
+                def read_again(_: bytes) -> Any:
+                    return decode(rereader.payload(path, chunk, start, n))
+
+                frame = Frame(width=0, height=0, lazy=Lazy(b"", read_again, M.image_rgb))
+            elif pool is None:
                 frame = crop_and_resize(payload)
             else:  # a worker thread resizes (OpenCV releases the GIL) while this one reads on
                 pending = pool.submit(crop_and_resize, payload)
@@ -209,7 +219,7 @@ def _handler(
         def convert(m: Any) -> np.ndarray:
             return M.taxel_counts(m, pos)
 
-    def on_sensor(t: int, payload: memoryview) -> None:
+    def on_sensor(t: int, payload: memoryview, chunk: int, start: int) -> None:
         add(kind, t, Lazy(bytes(payload), decode, convert), where_topic)
 
     return on_sensor
@@ -298,7 +308,9 @@ def _select_channels(channels: Mapping[int, Channel], layout: LogLayout) -> _Cha
     return sel
 
 
-_Item = tuple[int, int, int, memoryview]  # log time, sequence, channel id, payload
+# log time, sequence, channel id, payload, offset of its chunk (-1: not to be read again), and
+# the payload's offset in the chunk's data
+_Item = tuple[int, int, int, memoryview, int, int]
 
 
 class _Window:
@@ -512,6 +524,7 @@ class _Pass:
     planned: bool  # progress counts messages (else bytes)
     merge_all: bool
     pool: Executor | None = None  # worker threads (--jobs N: N - 1 of them), or None
+    rereader: ChunkRereader = field(default_factory=ChunkRereader)
     n_messages: int = 0
     done_bytes: int = 0
     _seen: int = -(2**63)  # newest log time read so far, in file order
@@ -520,10 +533,13 @@ class _Pass:
     _seq: int = 0  # messages read, for a stable order among equal log times
 
     def run(self, plans: list[_FilePlan]) -> None:
-        for plan in plans:
-            self._stream(plan)
-            self.done_bytes += plan.file.path.stat().st_size
-        self.aligner.finish()
+        try:
+            for plan in plans:
+                self._stream(plan)
+                self.done_bytes += plan.file.path.stat().st_size
+            self.aligner.finish()
+        finally:
+            self.rereader.close()
         if self.progress is not None:
             self.progress(self.total, self.total)
 
@@ -551,8 +567,8 @@ class _Pass:
         return kind
 
     def _wanted(self, mf: McapFile, batch: Batch, kinds: dict[int, str | None]) -> list[_Item]:
-        """The batch's messages on wanted channels as (log time, sequence, channel id,
-        payload); closes an open gap and tracks the newest time read."""
+        """The batch's messages on wanted channels as :data:`_Item`; closes an open gap and
+        tracks the newest time read."""
         slack = self.cfg.reorder_ns
         times = batch.log_times
         if self._open_gap is not None:
@@ -566,12 +582,14 @@ class _Pass:
             self._seen = newest
         out = []
         seq = self._seq
-        for cid, t, data in zip(batch.channel_ids, times, batch.data, strict=True):
+        chunk = batch.offset if batch.chunked else -1
+        starts = batch.starts if batch.chunked else [0] * len(times)
+        for cid, t, data, start in zip(batch.channel_ids, times, batch.data, starts, strict=True):
             kind = kinds.get(cid, "")
             if kind == "":
                 kind = kinds[cid] = self._kind(mf, cid)
             if kind is not None:
-                out.append((t, seq, cid, data))
+                out.append((t, seq, cid, data, chunk, start))
                 seq += 1
         self._seq = seq
         return out
@@ -591,7 +609,7 @@ class _Pass:
 
         def release(items: list[_Item]) -> None:
             nonlocal first, n
-            for t, _, cid, data in items:
+            for t, _, cid, data, chunk, start in items:
                 if first:
                     first = False
                     if self.aligner.now > t:  # an earlier recording: a break in time
@@ -608,8 +626,10 @@ class _Pass:
                         f"{path}: {channel.topic}",
                         cfg,
                         self.pool,
+                        self.rereader,
+                        path,
                     )
-                handler(t, data)
+                handler(t, data, chunk, start)
                 n += 1
                 if self.progress is not None and n % 256 == 0:
                     done = self.n_messages + n if self.planned else self.done_bytes + f.tell()

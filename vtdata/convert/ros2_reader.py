@@ -82,6 +82,8 @@ class Batch:
     channel_ids: list[int] = field(default_factory=list)
     log_times: list[int] = field(default_factory=list)
     data: list[memoryview] = field(default_factory=list)
+    starts: list[int] = field(default_factory=list)  # each payload's offset in the chunk's data
+    chunked: bool = False  # from the chunk at ``offset``, which can be read again by offset
 
 
 @dataclass(frozen=True)
@@ -133,6 +135,90 @@ def _channel(buf: bytes | memoryview, off: int, end: int) -> Channel:
     return Channel(
         id=cid, topic=topic, message_encoding=encoding, metadata=metadata, schema_id=schema_id
     )
+
+
+def unpack_chunk(offset: int, body: bytes) -> tuple[bytes | memoryview, bool]:
+    """The records of the Chunk record at ``offset`` whose body (after opcode and length) is
+    ``body``, decompressed and checked against its CRC, and whether it had one; raises
+    :class:`_Damage`. (zstd, lz4 and zlib release the GIL: this can run in a worker thread.)"""
+    try:
+        _start, _end, size, crc, n = _CHUNK_HEAD.unpack_from(body, 0)
+        compression = bytes(body[32 : 32 + n]).decode("utf-8")
+        (n_records,) = _U64.unpack_from(body, 32 + n)
+    except (struct.error, UnicodeDecodeError):
+        raise _Damage(offset, "the chunk header is damaged") from None
+    first = 32 + n + 8
+    if first + n_records != len(body):
+        raise _Damage(
+            offset,
+            f"the chunk's sizes do not add up ({first + n_records} bytes of {len(body)})",
+        )
+    if size > MAX_CHUNK_BYTES:
+        raise _Damage(offset, f"the chunk claims {size} bytes uncompressed")
+    records = memoryview(body)[first:]  # no copy
+    data: bytes | memoryview
+    try:
+        if compression == "zstd":
+            data = zstandard.ZstdDecompressor().decompress(records, max_output_size=size)
+        elif compression == "lz4":
+            if lz4_frame is None:
+                raise _Damage(offset, "the chunk is lz4-compressed: pip install lz4")
+            data = lz4_frame.decompress(records)
+        elif compression == "":
+            data = records
+        else:
+            raise _Damage(offset, f"unknown chunk compression {compression!r}")
+    except _Damage:
+        raise
+    except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError) as e:  # lz4: Runtime
+        raise _Damage(offset, f"{compression} decompression failed ({e})") from None
+    if len(data) != size:
+        raise _Damage(
+            offset, f"the chunk holds {len(data)} bytes uncompressed, its header says {size}"
+        )
+    if crc != 0:
+        got = zlib.crc32(data)
+        if got != crc:
+            raise _Damage(offset, f"chunk CRC mismatch (stored {crc:#010x}, computed {got:#010x})")
+    return data, crc != 0
+
+
+class ChunkRereader:
+    """Reads chunks again by offset, so that a camera frame is decoded only once a trial needs
+    it: memory holds the frame's place, not its pixels. Keeps the last two chunks read."""
+
+    def __init__(self) -> None:
+        self._files: dict[Path, IO[bytes]] = {}
+        self._chunks: dict[tuple[Path, int], bytes | memoryview] = {}
+
+    def payload(self, path: Path, offset: int, start: int, length: int) -> memoryview:
+        key = (path, offset)
+        data = self._chunks.pop(key, None)
+        if data is None:
+            f = self._files.get(path)
+            if f is None:
+                f = self._files[path] = open(path, "rb")  # closed by close()
+            f.seek(offset)
+            head = f.read(9)
+            try:
+                op, n = _HEAD.unpack_from(head, 0)
+                if op != OP_CHUNK:
+                    raise _Damage(offset, "no chunk here any more")
+                data, _ = unpack_chunk(offset, f.read(n))
+            except (_Damage, struct.error) as e:
+                raise ValueError(
+                    f"{path}: offset {offset}: changed while being converted ({e})"
+                ) from None
+        self._chunks[key] = data
+        while len(self._chunks) > 2:
+            del self._chunks[next(iter(self._chunks))]
+        return memoryview(data)[start : start + length]
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+        self._files.clear()
+        self._chunks.clear()
 
 
 def _ready(item: Batch | BadChunk | None) -> Callable[[], Batch | BadChunk | None]:
@@ -217,60 +303,20 @@ class McapFile:
     def _chunk(self, offset: int, body: bytes) -> Batch:
         """The messages of the Chunk record at ``offset`` whose body (after opcode and length)
         is ``body``; raises :class:`_Damage`."""
-        return self._records(offset, self._unpack(offset, body))
+        batch = self._records(offset, self._unpack(offset, body))
+        batch.chunked = True
+        return batch
 
     def _unpack(self, offset: int, body: bytes) -> bytes | memoryview:
-        """A chunk's records, decompressed and checked against its CRC (zstd, lz4 and zlib
-        release the GIL: this part can run in a worker thread)."""
-        try:
-            _start, _end, size, crc, n = _CHUNK_HEAD.unpack_from(body, 0)
-            compression = bytes(body[32 : 32 + n]).decode("utf-8")
-            (n_records,) = _U64.unpack_from(body, 32 + n)
-        except (struct.error, UnicodeDecodeError):
-            raise _Damage(offset, "the chunk header is damaged") from None
-        first = 32 + n + 8
-        if first + n_records != len(body):
-            raise _Damage(
-                offset,
-                f"the chunk's sizes do not add up ({first + n_records} bytes of {len(body)})",
-            )
-        if size > MAX_CHUNK_BYTES:
-            raise _Damage(offset, f"the chunk claims {size} bytes uncompressed")
-        records = memoryview(body)[first:]  # no copy
-        data: bytes | memoryview
-        try:
-            if compression == "zstd":
-                data = zstandard.ZstdDecompressor().decompress(records, max_output_size=size)
-            elif compression == "lz4":
-                if lz4_frame is None:
-                    raise _Damage(offset, "the chunk is lz4-compressed: pip install lz4")
-                data = lz4_frame.decompress(records)
-            elif compression == "":
-                data = records
-            else:
-                raise _Damage(offset, f"unknown chunk compression {compression!r}")
-        except _Damage:
-            raise
-        except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError) as e:  # lz4: Runtime
-            raise _Damage(offset, f"{compression} decompression failed ({e})") from None
-        if len(data) != size:
-            raise _Damage(
-                offset, f"the chunk holds {len(data)} bytes uncompressed, its header says {size}"
-            )
-        if crc == 0:
+        data, had_crc = unpack_chunk(offset, body)
+        if not had_crc:
             self.chunk_crcs_all = False
-        else:
-            got = zlib.crc32(data)
-            if got != crc:
-                raise _Damage(
-                    offset, f"chunk CRC mismatch (stored {crc:#010x}, computed {got:#010x})"
-                )
         return data
 
     def _records(self, offset: int, data: bytes | memoryview) -> Batch:
         """Parse the records inside an uncompressed chunk."""
         batch = Batch(offset)
-        ids, times, payloads = batch.channel_ids, batch.log_times, batch.data
+        ids, times, payloads, starts = batch.channel_ids, batch.log_times, batch.data, batch.starts
         view = memoryview(data)
         n = len(data)
         o = 0
@@ -289,6 +335,7 @@ class McapFile:
                     ids.append(cid)
                     times.append(t)
                     payloads.append(view[o + 22 : end])
+                    starts.append(o + 22)
                 elif op == OP_SCHEMA:
                     s = _schema(data, o, end)
                     self.schemas[s.id] = s
@@ -453,9 +500,12 @@ class McapFile:
     ) -> Callable[[], Batch | BadChunk]:
         def finish() -> Batch | BadChunk:
             try:
-                return self._records(pos, unpacked.result())
+                data = unpacked.result()
+                batch = self._records(pos, data)
             except _Damage as d:
                 return self._bad(d, index)
+            batch.chunked = True
+            return batch
 
         return finish
 
