@@ -90,15 +90,17 @@ def report(info: str, path: Path) -> list[str]:
     return [ln.replace(str(path), "") for ln in info.splitlines() if not ln.startswith("sha256 ")]
 
 
-@pytest.fixture(scope="module")
-def small_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """12 trials of sim-vtgp as one ROS 2 log (zstd chunks, about 2 MB)."""
+@pytest.fixture(scope="module", params=["zstd", "none"])
+def small_log(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """sim-vtgp as one ROS 2 log: 12 trials in zstd chunks (about 2 MB), or 4 trials in
+    uncompressed chunks (about 11 MB; damage there decompresses without complaint)."""
     sim = simulate("sim-vtgp", seed=SEED, scale=0.05)
+    n = 6 if request.param == "zstd" else 2
     pick = np.concatenate(
-        [np.flatnonzero(sim.action == 0)[:6], np.flatnonzero(sim.action == 1)[:6]]
+        [np.flatnonzero(sim.action == 0)[:n], np.flatnonzero(sim.action == 1)[:n]]
     )
-    d = tmp_path_factory.mktemp("log")
-    (path,) = write_mcap_logs(sim.subset(np.sort(pick)), d, seed=SEED)
+    d = tmp_path_factory.mktemp(f"log-{request.param}")
+    (path,) = write_mcap_logs(sim.subset(np.sort(pick)), d, seed=SEED, compression=request.param)
     return path
 
 
@@ -159,7 +161,8 @@ def test_damaged_mcap_logs(
             skipped[outcome(code, err, out)] += 1
             assert outcome(code, err, out) == "clean error", (kind, offset, length, code, err)
     print(
-        f"\nmcap fuzz ({N_CASES} cases, seed {SEED}): {dict(counts)}; --skip-bad: {dict(skipped)}"
+        f"\nmcap fuzz, {small_log.parent.name}, {len(data) / 1e6:.1f} MB ({N_CASES} cases, seed"
+        f" {SEED}): {dict(counts)}; --skip-bad: {dict(skipped)}"
     )
     assert counts["other"] == 0 and skipped["other"] == 0
     assert counts["clean error"] > 0  # the damage was real

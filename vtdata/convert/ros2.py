@@ -69,7 +69,7 @@ from vtdata.convert.ros2_layout import (
     TOLERANCE_S,
     LogLayout,
 )
-from vtdata.convert.ros2_reader import McapFile
+from vtdata.convert.ros2_reader import ChunksUnchecked, McapFile
 from vtdata.convert.ros2_stream import (
     Decoders,
     FilePlan,
@@ -348,6 +348,15 @@ def _convert(
         total = sum(p.file.path.stat().st_size for p in plans)
 
     def one_pass(merge_all: bool) -> tuple[StreamPass, BadRecords, SampleCollector]:
+        try:
+            return attempt(merge_all, check_every_chunk=False)
+        except ChunksUnchecked as e:  # damage somewhere: find which chunks, trial by trial
+            log.info("%s: reading again with every chunk's CRC checked", e)
+            return attempt(merge_all, check_every_chunk=True)
+
+    def attempt(
+        merge_all: bool, check_every_chunk: bool
+    ) -> tuple[StreamPass, BadRecords, SampleCollector]:
         bad = BadRecords(skip_bad)
         collector = SampleCollector(image_size=image_size)
         run = StreamPass(
@@ -361,6 +370,7 @@ def _convert(
             planned=planned,
             merge_all=merge_all,
             pool=pool,
+            check_every_chunk=check_every_chunk,
         )
         run.run(plans)
         return run, bad, collector

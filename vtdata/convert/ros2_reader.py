@@ -65,6 +65,11 @@ _U64 = struct.Struct("<Q")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 
 
+class ChunksUnchecked(Exception):
+    """The data-section CRC failed in a pass that left the chunks' own CRCs unchecked: read the
+    file again with ``check_every_chunk`` to find which chunks are damaged."""
+
+
 class _Damage(Exception):
     """A record that cannot be read: ``offset`` in the file, ``reason`` in words."""
 
@@ -137,10 +142,13 @@ def _channel(buf: bytes | memoryview, off: int, end: int) -> Channel:
     )
 
 
-def unpack_chunk(offset: int, body: bytes) -> tuple[bytes | memoryview, bool]:
+def unpack_chunk(
+    offset: int, body: bytes, check_crc: bool = True
+) -> tuple[bytes | memoryview, bool]:
     """The records of the Chunk record at ``offset`` whose body (after opcode and length) is
-    ``body``, decompressed and checked against its CRC, and whether it had one; raises
-    :class:`_Damage`. (zstd, lz4 and zlib release the GIL: this can run in a worker thread.)"""
+    ``body``, decompressed and (with ``check_crc``) checked against its CRC, and whether it has
+    one; raises :class:`_Damage`. (zstd, lz4 and zlib release the GIL: this can run in a worker
+    thread.)"""
     try:
         _start, _end, size, crc, n = _CHUNK_HEAD.unpack_from(body, 0)
         compression = bytes(body[32 : 32 + n]).decode("utf-8")
@@ -176,7 +184,7 @@ def unpack_chunk(offset: int, body: bytes) -> tuple[bytes | memoryview, bool]:
         raise _Damage(
             offset, f"the chunk holds {len(data)} bytes uncompressed, its header says {size}"
         )
-    if crc != 0:
+    if crc != 0 and check_crc:
         got = zlib.crc32(data)
         if got != crc:
             raise _Damage(offset, f"chunk CRC mismatch (stored {crc:#010x}, computed {got:#010x})")
@@ -233,7 +241,14 @@ class McapFile:
     are read (in merged mode they start from the summary's).
     """
 
-    def __init__(self, path: Path, f: IO[bytes], *, drop_bad_summary: bool = False) -> None:
+    def __init__(
+        self,
+        path: Path,
+        f: IO[bytes],
+        *,
+        drop_bad_summary: bool = False,
+        check_every_chunk: bool = False,
+    ) -> None:
         self.path = path
         self._f = f
         f.seek(0, 2)
@@ -253,6 +268,24 @@ class McapFile:
                 raise self.error(d.offset, d.reason) from None
             self.summary_damage = f"{path}: summary section at offset {d.offset}: {d.reason}"
             self.summary = None
+        # With a data-section CRC, which covers every stored byte, the chunks' own CRCs (over
+        # their uncompressed records, many times more bytes when they compress well) are
+        # checked only if it fails: see ChunksUnchecked.
+        self.defer_chunk_crcs = not check_every_chunk and self._stored_data_crc() != 0
+
+    def _stored_data_crc(self) -> int:
+        """The DataEnd record's CRC, read where it ends the data section (0: absent, or not
+        found there)."""
+        f = self._f
+        footer_at = self.size - len(MAGIC) - FOOTER_RECORD
+        f.seek(footer_at + 9)
+        summary_start = _U64.unpack(f.read(8))[0] if footer_at > 0 else 0
+        end = summary_start or footer_at
+        if end - 13 < len(MAGIC):
+            return 0
+        f.seek(end - 13)
+        op, length, crc = struct.unpack("<BQI", f.read(13))
+        return int(crc) if op == OP_DATA_END and length == 4 else 0
 
     def error(self, offset: int, reason: str) -> VtDataError:
         return VtDataError(f"{self.path}: offset {offset}: {reason}")
@@ -308,7 +341,7 @@ class McapFile:
         return batch
 
     def _unpack(self, offset: int, body: bytes) -> bytes | memoryview:
-        data, had_crc = unpack_chunk(offset, body)
+        data, had_crc = unpack_chunk(offset, body, check_crc=not self.defer_chunk_crcs)
         if not had_crc:
             self.chunk_crcs_all = False
         return data
@@ -384,6 +417,8 @@ class McapFile:
             return
         reason = f"data section CRC mismatch (stored {stored:#010x}, computed {computed:#010x})"
         self.data_crc = "mismatch"
+        if self.defer_chunk_crcs:
+            raise ChunksUnchecked(f"{self.path}: {reason}")
         if not (self.chunk_crcs_all and self.chunk_offsets):
             raise self.error(pos, f"{reason}: the file is damaged")
         if self.n_bad_chunks == 0:
@@ -514,6 +549,7 @@ class McapFile:
         must have one): a chunk is opened once the messages before its start time are out.
         The data-section CRC is checked by a separate pass first."""
         assert self.summary is not None
+        self.defer_chunk_crcs = False  # the data-section CRC is checked last, by another read
         self.schemas.update(self.summary.schemas)
         self.channels.update(self.summary.channels)
         index = self._index_times()

@@ -41,7 +41,7 @@ from vtdata.convert.ros2_align import (
     parse_event,
 )
 from vtdata.convert.ros2_layout import NS, REORDER_SLACK_S, LogLayout, centred_square
-from vtdata.convert.ros2_reader import BadChunk, Batch, ChunkRereader, McapFile
+from vtdata.convert.ros2_reader import BadChunk, Batch, ChunkRereader, ChunksUnchecked, McapFile
 from vtdata.errors import VtDataError
 
 log = logging.getLogger(__name__)
@@ -228,7 +228,7 @@ class Decoders:
                     # its parser prints the failing line before raising; the error says it
                     with contextlib.redirect_stderr(io.StringIO()):
                         generic = self._factory.decoder_for("cdr", unique)
-                except (McapError, ValueError, KeyError, IndexError, NameError, TypeError) as e:
+                except Exception as e:  # the vendored ROS IDL parser raises types of its own
                     raise VtDataError(
                         f"topic {channel.topic}: schema {schema.name} cannot be parsed ({e})"
                     ) from None
@@ -343,6 +343,8 @@ class StreamPass:
     merge_all: bool
     pool: Executor | None = None  # worker threads (--jobs N: N - 1 of them), or None
     rereader: ChunkRereader = field(default_factory=ChunkRereader)
+    check_every_chunk: bool = False  # else chunk CRCs wait for a failed data-section CRC
+    _deferred: bool = False  # some file's chunk CRCs were left to its data-section CRC
     n_messages: int = 0
     done_bytes: int = 0
     _seen: int = -(2**63)  # newest log time read so far, in file order
@@ -356,6 +358,10 @@ class StreamPass:
                 self._stream(plan)
                 self.done_bytes += plan.file.path.stat().st_size
             self.aligner.finish()
+        except VtDataError as e:
+            if self._deferred:  # maybe a damaged chunk read as if whole: find out first
+                raise ChunksUnchecked(str(e)) from None
+            raise
         finally:
             self.rereader.close()
         if self.progress is not None:
@@ -455,7 +461,10 @@ class StreamPass:
 
         with open(path, "rb") as f:
             try:
-                mf = McapFile(path, f, drop_bad_summary=True)
+                mf = McapFile(
+                    path, f, drop_bad_summary=True, check_every_chunk=self.check_every_chunk
+                )
+                self._deferred = self._deferred or mf.defer_chunk_crcs
                 if plan.summary_damage is not None:
                     mf.summary = None
                 summary = mf.summary
@@ -487,7 +496,7 @@ class StreamPass:
                     self.aligner.bad.reject(mf.outside_damage)
                 if mf.data_crc == "absent" and not mf.chunk_crcs_all:
                     log.warning("%s carries no CRCs: damage in it cannot be detected", path)
-            except (VtDataError, NeedsMerge):
+            except (VtDataError, NeedsMerge, ChunksUnchecked):
                 raise
             except (McapError, struct.error, EOFError, ValueError) as e:
                 raise VtDataError(f"{path}: corrupt or truncated MCAP data ({e})") from None
