@@ -11,7 +11,8 @@ Prints, for ``vt convert ycbusr`` (sim-ycbusr written in the raw layout) and ``v
   and 2 (``--jobs``: worker threads);
 * the peak resident memory of a fresh process converting a log of N trials and the same trials
   with the arm idling at its viewpoint between them, camera streaming, so that the log is 4x as
-  long (with ``--jobs 2``). The converter streams, so the two peaks should match (ratio near 1).
+  long (with ``--jobs 2``), and its rate (the idle log is what a camera streaming at 30 Hz
+  throughout gives). The converter streams, so the two peaks should match (ratio near 1).
 
 Machines here are shared and noisy: compare the ratios, not the absolute figures.
 """
@@ -178,10 +179,12 @@ def main() -> None:
             size = sum(f.stat().st_size for f in files)
             res = _peak_rss(d, tmp / (d.name + ".h5"), args.jobs)
             peaks[label] = res
+            mb_s = size / 1e6 / res["seconds"]
             print(
                 f"{label}: {part.n_samples} trials, {_duration_s(files):.0f} s of log,"
                 f" {size / 1e6:.1f} MB: peak RSS {res['peak_rss_mb']:.0f} MB (after imports"
-                f" {res['rss_before_mb']:.0f} MB), {res['seconds']:.1f} s"
+                f" {res['rss_before_mb']:.0f} MB), {res['seconds']:.1f} s = {mb_s:.1f} MB/s"
+                f" (sha256: {_hash_rate(files):.0f} MB/s)"
             )
         for kind in ("trials", "idle"):
             r1, r4 = peaks[f"{kind} 1x"], peaks[f"{kind} 4x"]
