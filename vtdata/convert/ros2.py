@@ -28,6 +28,12 @@ with the log. Each exploration event becomes one sample:
 of order, or a point outside the crop is a bad record: an error, or a counted skip with
 ``skip_bad``.
 
+**Damaged files.** Every CRC the files carry is checked (:mod:`vtdata.convert.ros2_reader`): the
+summary's on open, the data section's as it is read and, where that one is absent or fails,
+each chunk's. A damaged chunk is a bad record naming the file and the chunk's offset; with
+``skip_bad`` the trials that needed any of its messages are skipped too (a sample is never built
+from what is left), and the trials whose events it held are lost with it.
+
 :func:`write_mcap_logs` (in :mod:`vtdata.convert.ros2_writer`) writes such logs from a dataset.
 """
 
@@ -252,8 +258,8 @@ def convert_mcap(
     messages, planned from each file's summary (bytes when a file has no statistics).
     Provenance holds the arguments, the calibration, the topics and schemas used, and the
     sha256 of every input file. ``jobs`` > 1 runs ``jobs - 1`` worker threads beside the reader
-    (decompression and CRCs of the next chunks, resizing camera frames, hashing the inputs):
-    the result is the same for every ``jobs``.
+    (decompressing the next chunks, hashing the inputs, resizing camera frames of files read
+    merged): the result is the same for every ``jobs``.
     """
     t_start = time.perf_counter()
     path = Path(path)
