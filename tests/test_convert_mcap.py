@@ -592,3 +592,29 @@ def test_fast_image_and_wrench_decoders_match_the_generic_ones(big_endian: bool)
     assert M.wrench_stamped_decoder(M.WRENCH_MSGDEF.replace("float64 z", "float32 z")) is None
     with pytest.raises(ValueError, match="holds less than"):
         fast_image(data[:-10])
+
+
+def test_only_the_frames_trials_take_are_decoded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the camera streams between trials (idle_s): many frames, one taken per trial
+    sim = simulate("sim-vtgp", seed=2, scale=0.05).subset(np.arange(4))
+    (log,) = write_mcap_logs(sim, tmp_path / "logs", seed=2, idle_s=1.0)
+    with open(log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    camera = next(c for c in summary.channels.values() if c.topic == "/camera/color/image_raw")
+    n_frames = summary.statistics.channel_message_counts[camera.id]
+    decoded: list[int] = []
+    real = M.image_rgb
+
+    def counting(msg: Any) -> np.ndarray:
+        decoded.append(1)
+        return real(msg)
+
+    monkeypatch.setattr(M, "image_rgb", counting)
+    convert_mcap(log, tmp_path / "out.h5")
+    assert n_frames >= 30 * sim.n_samples and len(decoded) == sim.n_samples
+    back = load_dataset(tmp_path / "out.h5")
+    err = np.abs(back.image.astype(int) - sim.image.astype(int))
+    assert (err > 0).mean() <= 5e-3 and err.max() <= 16  # the frames the trials saw
