@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -174,6 +175,13 @@ def test_round_trip_through_vts_log_writer(
     # same seed, same bytes
     again = write_mcap_logs(sim, tmp_path / "again", seed=3, trials_per_file=30)
     assert [file_sha256(f) for f in again] == [file_sha256(f) for f in files]
+    # worker threads and uncompressed chunks change nothing in the result
+    convert_mcap(tmp_path / "logs", tmp_path / "jobs.h5", jobs=3)
+    write_mcap_logs(sim, tmp_path / "plain", seed=3, trials_per_file=30, compression="none")
+    convert_mcap(tmp_path / "plain", tmp_path / "plain.h5", jobs=2)
+    for other in (load_dataset(tmp_path / "jobs.h5"), load_dataset(tmp_path / "plain.h5")):
+        for name in ("image", "ft", "tactile", "point", "angle", "config", "outcome", "pose"):
+            np.testing.assert_array_equal(getattr(other, name), getattr(back, name))
 
 
 def test_fast_encoders_match_mcap_ros2_support() -> None:
@@ -506,3 +514,149 @@ def test_out_of_order_messages_in_an_unindexed_file(tmp_path: Path) -> None:
         convert_mcap(plain, tmp_path / "out.h5")
     report = convert_mcap(plain, tmp_path / "out.h5", skip_bad=True)
     assert report.n_skipped == 1 and "out of order" in report.skipped[0]
+
+
+def _chunk_offsets(log: Path) -> list[tuple[int, int]]:
+    with open(log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
+
+
+@pytest.mark.parametrize("writer", ["hand-built, merged by log time", "vt's, file order"])
+def test_damaged_chunk_is_named_and_skips_exactly_the_trials_it_touched(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    writer: str,
+) -> None:
+    if writer.startswith("hand"):
+        log, _ = build(tmp_path, n=6)
+    else:
+        sim = simulate("sim-vtgp", seed=1, scale=0.05)
+        (log,) = write_mcap_logs(sim.subset(np.arange(10)), tmp_path / "logs", seed=1)
+    clean_out = tmp_path / "clean.h5"
+    code, _, err = _convert(capsys, monkeypatch, log, clean_out)
+    assert code == 0, err
+    clean = load_dataset(clean_out)
+    chunks = _chunk_offsets(log)
+    assert len(chunks) >= 3
+    offset, length = chunks[len(chunks) // 2]
+    data = bytearray(log.read_bytes())
+    data[offset + length - 100] ^= 0x10  # inside the chunk's compressed records
+    log.write_bytes(bytes(data))
+
+    out = tmp_path / "out.h5"
+    code, _, err = _convert(capsys, monkeypatch, log, out)
+    assert_bad_input(code, err, out, str(log), f"chunk at offset {offset}:", "--skip-bad")
+
+    code, _, err = _convert(capsys, monkeypatch, log, out, "--skip-bad")
+    assert code == 0, err
+    kept = load_dataset(out)
+    assert 0 < kept.n_samples < clean.n_samples
+    assert f"chunk at offset {offset}" in err and "skipped" in err
+    prov = kept.provenance
+    assert prov["n_skipped"] >= 1 and any(f"chunk at offset {offset}" in r for r in prov["skipped"])
+    # every sample kept is exactly the clean conversion's sample of the same trial
+    by_trial = {(float(clean.angle[i]), tuple(clean.point[i])): i for i in range(clean.n_samples)}
+    for j in range(kept.n_samples):
+        i = by_trial[(float(kept.angle[j]), tuple(kept.point[j]))]
+        np.testing.assert_array_equal(kept.image[j], clean.image[i])
+        np.testing.assert_array_equal(kept.ft[j], clean.ft[i])
+        np.testing.assert_array_equal(kept.tactile[j], clean.tactile[i])
+
+
+def test_damaged_summary_is_an_error_or_set_aside(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sim = simulate("sim-vtgp", seed=1, scale=0.05)
+    (log,) = write_mcap_logs(sim.subset(np.arange(4)), tmp_path / "logs", seed=1)
+    clean_out = tmp_path / "clean.h5"
+    assert _convert(capsys, monkeypatch, log, clean_out)[0] == 0
+    data = bytearray(log.read_bytes())
+    data[-60] ^= 0x01  # in the summary offsets, just before the footer
+    log.write_bytes(bytes(data))
+    out = tmp_path / "out.h5"
+    code, _, err = _convert(capsys, monkeypatch, log, out)
+    assert_bad_input(code, err, out, str(log), "summary CRC mismatch")
+    code, _, err = _convert(capsys, monkeypatch, log, out, "--skip-bad")
+    assert code == 0 and "summary CRC mismatch" in err
+    a, b = load_dataset(clean_out), load_dataset(out)
+    for name in ("image", "ft", "tactile", "point", "angle", "config", "outcome"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+@pytest.mark.parametrize("big_endian", [False, True])
+def test_fast_image_and_wrench_decoders_match_the_generic_ones(big_endian: bool) -> None:
+    def generic(type_name: str, msgdef: str) -> Any:
+        schema = Schema(id=1, name=type_name, encoding="ros2msg", data=msgdef.encode())
+        return DecoderFactory().decoder_for("cdr", schema)
+
+    def big(data: bytes, layout: list[tuple[int, int]]) -> bytes:
+        """The same message in big-endian CDR: swap each (offset, size) field."""
+        b = bytearray(data)
+        b[1] = 0
+        for off, size in layout:
+            b[off : off + size] = b[off : off + size][::-1]
+        return bytes(b)
+
+    rng = np.random.default_rng(4)
+    pixels = rng.integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    image = {
+        "header": {"stamp": {"sec": 12, "nanosec": 345}, "frame_id": "camera_frame"},
+        "height": 5,
+        "width": 7,
+        "encoding": "rgb8",
+        "is_bigendian": 0,
+        "step": 21,
+        "data": pixels.tobytes(),
+    }
+    data = serialize_dynamic(M.IMAGE_TYPE, M.IMAGE_MSGDEF)[M.IMAGE_TYPE](image)
+    wrench = rng.normal(0, 3, 6)
+    wdata = M.encode_wrench_stamped(1_700_000_000_123_456_789, "ft_frame", wrench)
+    if big_endian:
+        # sec, nanosec, frame_id length; "camera_frame" + NUL ends at 29: height at 32
+        data = big(data, [(4, 4), (8, 4), (12, 4), (32, 4), (36, 4), (40, 4), (52, 4), (56, 4)])
+        # frame_id "ft_frame" + NUL ends at 25: the doubles start 8-aligned at 28
+        wdata = big(wdata, [(4, 4), (8, 4), (12, 4), *((28 + 8 * k, 8) for k in range(6))])
+    fast_image = M.image_decoder(M.IMAGE_MSGDEF)
+    fast_wrench = M.wrench_stamped_decoder(M.WRENCH_MSGDEF)
+    assert fast_image is not None and fast_wrench is not None
+    a, b = fast_image(data), generic(M.IMAGE_TYPE, M.IMAGE_MSGDEF)(data)
+    assert (a.height, a.width, a.encoding, a.step) == (b.height, b.width, b.encoding, b.step)
+    np.testing.assert_array_equal(M.image_rgb(a), M.image_rgb(b))
+    np.testing.assert_array_equal(M.image_rgb(a), pixels)
+    a, b = fast_wrench(wdata), generic(M.WRENCH_TYPE, M.WRENCH_MSGDEF)(wdata)
+    np.testing.assert_array_equal(M.wrench_values(a), M.wrench_values(b))
+    np.testing.assert_array_equal(M.wrench_values(a), wrench)
+    # a schema with another layout goes to the generic decoder
+    assert M.image_decoder(M.IMAGE_MSGDEF.replace("uint32 step", "uint16 step")) is None
+    assert M.wrench_stamped_decoder(M.WRENCH_MSGDEF.replace("float64 z", "float32 z")) is None
+    with pytest.raises(ValueError, match="holds less than"):
+        fast_image(data[:-10])
+
+
+def test_only_the_frames_trials_take_are_decoded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the camera streams between trials (idle_s): many frames, one taken per trial
+    sim = simulate("sim-vtgp", seed=2, scale=0.05).subset(np.arange(4))
+    (log,) = write_mcap_logs(sim, tmp_path / "logs", seed=2, idle_s=1.0)
+    with open(log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    camera = next(c for c in summary.channels.values() if c.topic == "/camera/color/image_raw")
+    n_frames = summary.statistics.channel_message_counts[camera.id]
+    decoded: list[int] = []
+    real = M.image_rgb
+
+    def counting(msg: Any) -> np.ndarray:
+        decoded.append(1)
+        return real(msg)
+
+    monkeypatch.setattr(M, "image_rgb", counting)
+    convert_mcap(log, tmp_path / "out.h5")
+    assert n_frames >= 30 * sim.n_samples and len(decoded) == sim.n_samples
+    back = load_dataset(tmp_path / "out.h5")
+    err = np.abs(back.image.astype(int) - sim.image.astype(int))
+    assert (err > 0).mean() <= 5e-3 and err.max() <= 16  # the frames the trials saw

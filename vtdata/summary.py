@@ -113,5 +113,5 @@ def summarize(path: str | os.PathLike[str]) -> Summary:
         success_rate=success,
         sensors=sensors,
         angles=describe(ds),
-        verdict=f"valid (vt_format {S.FORMAT_VERSION}, every field checked)",
+        verdict=f"valid (vt_format {S.FORMAT_VERSION}, every field checked against its sha256)",
     )

@@ -28,39 +28,39 @@ with the log. Each exploration event becomes one sample:
 of order, or a point outside the crop is a bad record: an error, or a counted skip with
 ``skip_bad``.
 
+**Damaged files.** Every CRC the files carry is checked (:mod:`vtdata.convert.ros2_reader`): the
+summary's on open, the data section's as it is read and, where that one is absent or fails,
+each chunk's. A damaged chunk is a bad record naming the file and the chunk's offset; with
+``skip_bad`` the trials that needed any of its messages are skipped too (a sample is never built
+from what is left), and the trials whose events it held are lost with it.
+
 :func:`write_mcap_logs` (in :mod:`vtdata.convert.ros2_writer`) writes such logs from a dataset.
 """
 
 from __future__ import annotations
 
 import contextlib
-import heapq
-import io
-import itertools
 import logging
 import math
 import os
-import struct
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Mapping
+from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
-from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.summary import Summary
-from mcap_ros2.decoder import DecoderFactory
+from mcap.records import Channel
 
 from vtdata import __version__
 from vtdata import schema as S
-from vtdata.convert import ros2_messages as M
 from vtdata.convert.calibration import XelaCalibration, load_calibration
-from vtdata.convert.imaging import sample_image
 from vtdata.convert.report import BadRecords, ConvertReport, write_and_report
-from vtdata.convert.ros2_align import Aligner, AlignSettings, Frame, Lazy, parse_event
+from vtdata.convert.ros2_align import (
+    Aligner,
+    AlignSettings,
+)
 from vtdata.convert.ros2_layout import (
     CAMERA_TOPIC,
     COMPRESSED_CAMERA_TOPIC,
@@ -74,6 +74,16 @@ from vtdata.convert.ros2_layout import (
     TACTILE_TOPIC,
     TOLERANCE_S,
     LogLayout,
+)
+from vtdata.convert.ros2_reader import ChunksUnchecked, McapFile
+from vtdata.convert.ros2_stream import (
+    Decoders,
+    FilePlan,
+    LogFile,
+    NeedsMerge,
+    Progress,
+    StreamPass,
+    chunks_overlap,
 )
 from vtdata.convert.ros2_writer import write_mcap_logs
 from vtdata.convert.samples import SampleCollector
@@ -93,97 +103,19 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-Progress = Callable[[int, int], None]
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-
-def _kind_of(topic: str, layout: LogLayout, file_found: Mapping[str, str]) -> str | None:
-    """Which stream a topic feeds (None: not wanted). The first camera topic seen in a file is
-    its camera."""
-    if topic in layout.image:
-        chosen = file_found.get("image")
-        return "image" if chosen is None or chosen == topic else None
-    for kind, wanted in (("ft", layout.ft), ("tactile", layout.tactile), ("events", layout.events)):
-        if topic == wanted:
-            return kind
-    return None
-
-
-def _intake(
-    aligner: Aligner,
-    decoders: _Decoders,
-    kind: str,
-    schema: Schema | None,
-    channel: Channel,
-    data: bytes,
-    t: int,
-    where: str,
-    cfg: AlignSettings,
-) -> None:
-    """Hand one message to the aligner: events parsed now, camera frames cropped and resized
-    now (raw frames are large), F/T and tactile messages kept undecoded until needed."""
-    if kind == "events":
-        try:
-            msg = None
-            if channel.message_encoding != "json":
-                msg = decoders.get(schema, channel)(data)
-            payload = M.event_payload(msg, data, channel.message_encoding)
-        except (ValueError, AttributeError, TypeError, IndexError, struct.error) as e:
-            aligner.bad.reject(f"{where}: {e}")
-            return
-        parsed = parse_event(payload, where, t)
-        if isinstance(parsed, str):
-            aligner.bad.reject(parsed)
-            return
-        aligner.add_event(t, parsed)
-        return
-    decode = decoders.get(schema, channel)
-    type_name = schema.name if schema is not None else ""
-    if kind == "image":
-        if type_name.endswith("CompressedImage"):
-            lazy = Lazy(data, decode, M.compressed_image_rgb)
-            aligner.add(kind, t, Frame(width=0, height=0, lazy=lazy), where)
-            return
-        if not type_name.endswith("/Image"):
-            raise VtDataError(
-                f"{where}: type {type_name}, expected sensor_msgs/msg/Image or CompressedImage"
-            )
-        try:
-            rgb = M.image_rgb(decode(data))
-        except (ValueError, AttributeError, TypeError, IndexError, struct.error) as e:
-            aligner.add(kind, t, Frame(width=0, height=0, error=str(e)), where)
-            return
-        h, w = rgb.shape[:2]
-        window = cfg.layout.window(w, h)
-        try:
-            frame = Frame(width=w, height=h, small=sample_image(rgb, window, cfg.image_size))
-        except ValueError as e:
-            frame = Frame(width=w, height=h, error=str(e))
-        aligner.add(kind, t, frame, where)
-        return
-    if kind == "ft":
-        aligner.add(kind, t, Lazy(data, decode, M.wrench_values), where)
-        return
-    pos = cfg.layout.tactile_sensor_pos
-    aligner.add(kind, t, Lazy(data, decode, lambda m: M.taxel_counts(m, pos)), where)
 
 
 # --------------------------------------------------------------------------------------------
 # Inputs
 
 
-@dataclass(frozen=True)
-class _LogFile:
-    path: Path
-    name: str  # as recorded in the provenance, relative to the input
-
-
-def _log_files(path: Path) -> tuple[list[_LogFile], list[_LogFile]]:
+def _log_files(path: Path) -> tuple[list[LogFile], list[LogFile]]:
     """The MCAP files to read, in order, and any other input files (rosbag2 metadata)."""
     if path.is_file():
         if path.name == "metadata.yaml":
             return _log_files(path.parent)
-        return [_LogFile(path, path.name)], []
+        return [LogFile(path, path.name)], []
     if not path.is_dir():
         raise VtDataError(f"{path}: no such file or folder: expected an .mcap file or a folder")
     meta = path / "metadata.yaml"
@@ -205,11 +137,11 @@ def _log_files(path: Path) -> tuple[list[_LogFile], list[_LogFile]]:
             p = path / str(r)
             if not p.is_file():
                 raise VtDataError(f"{meta}: lists {r}, which is not in {path}")
-            files.append(_LogFile(p, str(r)))
+            files.append(LogFile(p, str(r)))
         if not files:
             raise VtDataError(f"{meta}: lists no files")
-        return files, [_LogFile(meta, "metadata.yaml")]
-    files = [_LogFile(p, p.name) for p in sorted(path.glob("*.mcap"))]
+        return files, [LogFile(meta, "metadata.yaml")]
+    files = [LogFile(p, p.name) for p in sorted(path.glob("*.mcap"))]
     if not files:
         raise VtDataError(f"{path}: holds no .mcap files (and no rosbag2 metadata.yaml)")
     return files, []
@@ -251,31 +183,6 @@ def _select_channels(channels: Mapping[int, Channel], layout: LogLayout) -> _Cha
     return sel
 
 
-def _reordered(
-    messages: Iterator[tuple[Schema | None, Channel, Message]],
-    slack_ns: int,
-    on_late: Callable[[tuple[Schema | None, Channel, Message], int], None],
-) -> Iterator[tuple[Schema | None, Channel, Message]]:
-    """``messages`` in log-time order, sorted within a window of ``slack_ns``: a message is
-    passed on once one ``slack_ns`` newer has arrived. A message older than one already passed
-    on goes to ``on_late(message, newest log time)`` instead (which may raise)."""
-    heap: list[tuple[int, int, tuple[Schema | None, Channel, Message]]] = []
-    newest = -(2**63)
-    released = -(2**63)
-    for seq, item in enumerate(messages):
-        t = item[2].log_time
-        if t < released:
-            on_late(item, newest)
-            continue
-        newest = max(newest, t)
-        heapq.heappush(heap, (t, seq, item))
-        while heap[0][0] < newest - slack_ns:
-            released = heap[0][0]
-            yield heapq.heappop(heap)[2]
-    while heap:
-        yield heapq.heappop(heap)[2]
-
-
 def _missing_topics(found: Mapping[str, str], layout: LogLayout, no_tactile: bool) -> list[str]:
     missing = []
     if "image" not in found:
@@ -289,67 +196,18 @@ def _missing_topics(found: Mapping[str, str], layout: LogLayout, no_tactile: boo
     return missing
 
 
-class _Decoders:
-    """ROS 2 decoders from the schemas in the files, one per distinct schema."""
-
-    def __init__(self) -> None:
-        self._factory = DecoderFactory()
-        self._cache: dict[tuple[str, bytes], Callable[[bytes], Any]] = {}
-
-    def get(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
-        if schema is None or channel.message_encoding != "cdr" or schema.encoding != "ros2msg":
-            enc = "no schema" if schema is None else f"schema encoding {schema.encoding!r}"
-            raise VtDataError(
-                f"topic {channel.topic}: message encoding {channel.message_encoding!r} with"
-                f" {enc}, expected ROS 2 CDR with a ros2msg schema"
-            )
-        key = (schema.name, bytes(schema.data))
-        dec = self._cache.get(key)
-        if dec is None:
-            text = key[1].decode("utf-8", errors="replace")
-            # Two known layouts decode without the generic decoder: the Robotiq message with
-            # ROS 1 field names (which ROS 2 parsers refuse) and the 100 Hz XELA stream.
-            made = M.robotiq_ft_decoder(text) or M.xela_stream_decoder(text)
-            if made is None:
-                # mcap-ros2-support caches decoders by schema id, which is only unique within
-                # one file: give each distinct schema an id of its own
-                unique = Schema(
-                    id=len(self._cache) + 1, name=key[0], encoding="ros2msg", data=key[1]
-                )
-                try:
-                    # its parser prints the failing line before raising; the error says it
-                    with contextlib.redirect_stderr(io.StringIO()):
-                        made = self._factory.decoder_for("cdr", unique)
-                except (McapError, ValueError, KeyError, IndexError, NameError, TypeError) as e:
-                    raise VtDataError(
-                        f"topic {channel.topic}: schema {schema.name} cannot be parsed ({e})"
-                    ) from None
-            assert made is not None
-            dec = self._cache[key] = made
-        return dec
-
-
-@dataclass(frozen=True)
-class _FilePlan:
-    """What a file's summary says: the wanted channels, their message count and start time.
-    ``n_messages`` is None when the file has no summary statistics."""
-
-    file: _LogFile
-    summary: Summary | None
-    found: dict[str, str]
-    schemas: dict[str, str]
-    n_messages: int | None
-    start_time: int
-
-
-def _plan_file(lf: _LogFile, layout: LogLayout) -> _FilePlan:
+def _plan_file(lf: LogFile, layout: LogLayout, skip_bad: bool) -> FilePlan:
     with open(lf.path, "rb") as f:
-        try:
-            summary = make_reader(f).get_summary()
-        except (McapError, struct.error, ValueError, EOFError) as e:
-            raise VtDataError(f"{lf.path}: corrupt MCAP summary ({e})") from None
+        mf = McapFile(lf.path, f, drop_bad_summary=True)
+    if mf.summary_damage is not None and not skip_bad:
+        raise VtDataError(
+            f"{mf.summary_damage}: the file is damaged (or pass --skip-bad to read it without"
+            " its summary)"
+        )
+    summary = mf.summary
+    damage = mf.summary_damage
     if summary is None:
-        return _FilePlan(lf, None, {}, {}, None, 0)
+        return FilePlan(lf, None, {}, {}, None, 0, damage)
     sel = _select_channels(summary.channels, layout)
     schemas: dict[str, str] = {}
     for cid, kind in sel.by_id.items():
@@ -358,9 +216,9 @@ def _plan_file(lf: _LogFile, layout: LogLayout) -> _FilePlan:
         schemas.setdefault(kind, schema.name if schema else ch.message_encoding)
     stats = summary.statistics
     if stats is None:
-        return _FilePlan(lf, summary, sel.found, schemas, None, 0)
+        return FilePlan(lf, summary, sel.found, schemas, None, 0)
     n = sum(stats.channel_message_counts.get(cid, 0) for cid in sel.by_id)
-    return _FilePlan(lf, summary, sel.found, schemas, n, stats.message_start_time)
+    return FilePlan(lf, summary, sel.found, schemas, n, stats.message_start_time)
 
 
 def _require_topics(
@@ -372,129 +230,6 @@ def _require_topics(
             f"{path}: the log has no {'; no '.join(missing)}: name the topics with --topics"
             " MAP.toml"
         )
-
-
-class _NeedsMerge(Exception):
-    """A file read in file order turned out to be out of log-time order beyond the slack."""
-
-
-def _chunks_overlap(summary: Summary) -> bool:
-    """Whether any two chunks of a file cover overlapping log-time ranges."""
-    chunks = sorted(summary.chunk_indexes, key=lambda c: c.message_start_time)
-    return any(b.message_start_time < a.message_end_time for a, b in itertools.pairwise(chunks))
-
-
-@dataclass
-class _Pass:
-    """One pass over the log files, feeding the aligner.
-
-    Each file is read in one of three ways. Chunks that overlap in time: the reader merges by
-    log time (a heap operation per message). Chunks that follow each other: file order,
-    re-sorted within a window of ``REORDER_SLACK_S`` (several times cheaper); a message older
-    than one already passed on means the file is not in order after all, and the whole
-    conversion restarts with ``merge_all``. No chunk index: file order in the same window
-    (sorting it whole would hold it in memory), later messages are bad records.
-    """
-
-    cfg: AlignSettings
-    aligner: Aligner
-    decoders: _Decoders
-    found: dict[str, str]
-    schemas_used: dict[str, str]
-    progress: Progress | None
-    total: int
-    planned: bool  # progress counts messages (else bytes)
-    merge_all: bool
-    n_messages: int = 0
-    done_bytes: int = 0
-
-    def run(self, plans: list[_FilePlan]) -> None:
-        for plan in plans:
-            self._stream(plan)
-            self.done_bytes += plan.file.path.stat().st_size
-        self.aligner.finish()
-        if self.progress is not None:
-            self.progress(self.total, self.total)
-
-    def _ordered(
-        self, f: Any, plan: _FilePlan, topics: list[str] | None
-    ) -> Iterator[tuple[Schema | None, Channel, Message]]:
-        summary = plan.summary
-        indexed = summary is not None and bool(summary.chunk_indexes)
-        if summary is not None and indexed and (self.merge_all or _chunks_overlap(summary)):
-            return make_reader(f).iter_messages(topics=topics, log_time_order=True)
-        # File order through the stream reader: it decompresses one chunk at a time. (The
-        # seeking reader's file-order mode queues every chunk before the first message, so it
-        # would hold the whole file.)
-        stream = NonSeekingReader(f).iter_messages(topics=topics, log_time_order=False)
-
-        def late(item: tuple[Schema | None, Channel, Message], newest: int) -> None:
-            if indexed:  # the chunks follow in time but their messages do not: merge instead
-                raise _NeedsMerge(f"{plan.file.path}: {item[1].topic}")
-            t = item[2].log_time
-            self.aligner.bad.reject(
-                f"{plan.file.path}: {item[1].topic} at log time {t}: logged"
-                f" {(newest - t) / NS:.3f} s after newer messages (out of order by more than"
-                f" {REORDER_SLACK_S} s)"
-            )
-
-        return _reordered(stream, self.cfg.reorder_ns, late)
-
-    def _stream(self, plan: _FilePlan) -> None:
-        """Feed one file's wanted messages to the aligner."""
-        cfg = self.cfg
-        layout = cfg.layout
-        path = plan.file.path
-        file_found: dict[str, str] = {}
-        kinds: dict[int, str | None] = {}
-        skip_tactile = cfg.calibration is None  # --no-tactile: the topic is not read at all
-        topics = None
-        if plan.summary is not None:
-            wanted = {t for k, t in plan.found.items() if not (k == "tactile" and skip_tactile)}
-            topics = sorted(wanted)
-        first = True
-        n = 0
-        with open(path, "rb") as f:
-            try:
-                for schema, channel, message in self._ordered(f, plan, topics):
-                    if channel.id not in kinds:
-                        kind = _kind_of(channel.topic, layout, file_found)
-                        kinds[channel.id] = kind
-                        if kind is not None:
-                            file_found.setdefault(kind, channel.topic)
-                            self.found.setdefault(kind, channel.topic)
-                            self.schemas_used.setdefault(
-                                kind, schema.name if schema else channel.message_encoding
-                            )
-                    kind = kinds[channel.id]
-                    if kind is None or (kind == "tactile" and skip_tactile):
-                        continue
-                    t = int(message.log_time)
-                    if first:
-                        first = False
-                        if self.aligner.now > t:  # an earlier recording: a break in time
-                            self.aligner.reset()
-                    where = f"{path}: {channel.topic} at log time {t}"
-                    _intake(
-                        self.aligner,
-                        self.decoders,
-                        kind,
-                        schema,
-                        channel,
-                        message.data,
-                        t,
-                        where,
-                        cfg,
-                    )
-                    n += 1
-                    if self.progress is not None and n % 256 == 0:
-                        done = self.n_messages + n if self.planned else self.done_bytes + f.tell()
-                        self.progress(min(self.total, done), self.total)
-            except (VtDataError, _NeedsMerge):
-                raise
-            except (McapError, struct.error, EOFError, ValueError) as e:
-                raise VtDataError(f"{path}: corrupt or truncated MCAP data ({e})") from None
-        self.n_messages += n
 
 
 def convert_mcap(
@@ -512,6 +247,7 @@ def convert_mcap(
     pre_contact_s: float = PRE_CONTACT_S,
     history_s: float = HISTORY_S,
     max_image_age_s: float = MAX_IMAGE_AGE_S,
+    jobs: int = 1,
 ) -> ConvertReport:
     """Convert ROS 2 MCAP logs (a file, a folder of files, or a rosbag2 folder) to a vt dataset
     at ``out`` (written atomically, ``source="mcap"``).
@@ -521,7 +257,9 @@ def convert_mcap(
     converts logs without the tactile topic, writing NaN. ``progress(done, total)`` counts
     messages, planned from each file's summary (bytes when a file has no statistics).
     Provenance holds the arguments, the calibration, the topics and schemas used, and the
-    sha256 of every input file.
+    sha256 of every input file. ``jobs`` > 1 runs ``jobs - 1`` worker threads beside the reader
+    (decompressing the next chunks, hashing the inputs, resizing camera frames of files read
+    merged): the result is the same for every ``jobs``.
     """
     t_start = time.perf_counter()
     path = Path(path)
@@ -537,6 +275,41 @@ def convert_mcap(
             raise VtDataError(f"{label} is {v!r}, expected a positive number of seconds")
     if image_size < 1:
         raise VtDataError(f"image_size is {image_size}, expected a positive number of pixels")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise VtDataError(f"jobs is {jobs!r}, expected a whole number >= 1")
+    with contextlib.ExitStack() as stack:
+        pool = None if jobs == 1 else stack.enter_context(ThreadPoolExecutor(jobs - 1))
+        return _convert(
+            path,
+            out,
+            layout,
+            calibration,
+            no_tactile,
+            skip_bad,
+            image_size,
+            progress,
+            name,
+            (tolerance_s, pre_contact_s, history_s, max_image_age_s),
+            pool,
+            t_start,
+        )
+
+
+def _convert(
+    path: Path,
+    out: Path,
+    layout: LogLayout,
+    calibration: XelaCalibration | str | os.PathLike[str] | None,
+    no_tactile: bool,
+    skip_bad: bool,
+    image_size: int,
+    progress: Progress | None,
+    name: str | None,
+    times_s: tuple[float, float, float, float],
+    pool: Executor | None,
+    t_start: float,
+) -> ConvertReport:
+    tolerance_s, pre_contact_s, history_s, max_image_age_s = times_s
     calib: XelaCalibration | None = None
     calib_sha: str | None = None
     if not no_tactile:
@@ -549,6 +322,10 @@ def convert_mcap(
     files, extra = _log_files(path)
     for lf in files:
         _check_complete(lf.path)
+    hashing = {
+        lf.name: (pool.submit(file_sha256, lf.path) if pool is not None else None)
+        for lf in files + extra
+    }
     cfg = AlignSettings(
         layout=layout,
         calibration=calib,
@@ -559,7 +336,7 @@ def convert_mcap(
         max_image_age_ns=round(max_image_age_s * NS),
         reorder_ns=round(REORDER_SLACK_S * NS),
     )
-    plans = [_plan_file(lf, layout) for lf in files]
+    plans = [_plan_file(lf, layout, skip_bad) for lf in files]
     planned = all(p.n_messages is not None for p in plans)
     found: dict[str, str] = {}
     schemas: dict[str, str] = {}
@@ -576,10 +353,19 @@ def convert_mcap(
     else:
         total = sum(p.file.path.stat().st_size for p in plans)
 
-    def one_pass(merge_all: bool) -> tuple[_Pass, BadRecords, SampleCollector]:
+    def one_pass(merge_all: bool) -> tuple[StreamPass, BadRecords, SampleCollector]:
+        try:
+            return attempt(merge_all, check_every_chunk=False)
+        except ChunksUnchecked as e:  # damage somewhere: find which chunks, trial by trial
+            log.info("%s: reading again with every chunk's CRC checked", e)
+            return attempt(merge_all, check_every_chunk=True)
+
+    def attempt(
+        merge_all: bool, check_every_chunk: bool
+    ) -> tuple[StreamPass, BadRecords, SampleCollector]:
         bad = BadRecords(skip_bad)
         collector = SampleCollector(image_size=image_size)
-        run = _Pass(
+        run = StreamPass(
             cfg=cfg,
             aligner=Aligner(cfg, bad, collector),
             decoders=decoders,
@@ -589,18 +375,20 @@ def convert_mcap(
             total=total,
             planned=planned,
             merge_all=merge_all,
+            pool=pool,
+            check_every_chunk=check_every_chunk,
         )
         run.run(plans)
         return run, bad, collector
 
-    decoders = _Decoders()
+    decoders = Decoders()
     in_file_order = any(
-        p.summary is not None and p.summary.chunk_indexes and not _chunks_overlap(p.summary)
+        p.summary is not None and p.summary.chunk_indexes and not chunks_overlap(p.summary)
         for p in plans
     )
     try:
         run, bad, collector = one_pass(merge_all=False)
-    except _NeedsMerge as e:
+    except NeedsMerge as e:
         log.info("%s is not in log-time order within its chunks: reading it merged", e)
         run, bad, collector = one_pass(merge_all=True)
     except VtDataError:
@@ -619,11 +407,15 @@ def convert_mcap(
     if not planned:
         _require_topics(path, found, layout, no_tactile)
     if aligner.n_events == 0:
-        raise VtDataError(f"{path}: {layout.events} holds no exploration events")
+        lost = f" that could be read ({bad.n_skipped} bad records skipped)" if bad.n_skipped else ""
+        raise VtDataError(f"{path}: {layout.events} holds no exploration events{lost}")
     if collector.n_samples == 0:
         raise VtDataError(f"{path}: no trial could be converted ({bad.n_skipped} skipped)")
 
-    inputs = {lf.name: file_sha256(lf.path) for lf in files + extra}
+    inputs = {
+        lf.name: file_sha256(lf.path) if (h := hashing[lf.name]) is None else h.result()
+        for lf in files + extra
+    }
     n_bytes = sum(lf.path.stat().st_size for lf in files + extra)
     provenance: dict[str, Any] = {
         "converter": "vt convert mcap",

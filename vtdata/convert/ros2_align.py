@@ -20,6 +20,7 @@ import bisect
 import math
 import struct
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -120,62 +121,63 @@ def parse_event(payload: dict[str, Any], where: str, logged_at: int) -> Event | 
     )
 
 
+TRIM_EVERY_NS = NS // 4  # buffers are trimmed after this much log time (or a resolved trial)
+
+
 class _Buffer:
     """Messages of one stream in log-time order, trimmed from the front."""
 
     def __init__(self) -> None:
         self.times: list[int] = []
         self.items: list[Any] = []
-        self._start = 0  # entries before this index are dropped
-        self.dropped_before = -(2**63)  # messages older than this may be gone
+        self.start = 0  # entries before this index are dropped
 
     def add(self, t: int, item: Any) -> None:
         if not self.times or t >= self.times[-1]:
             self.times.append(t)
             self.items.append(item)
         else:  # slightly late: keep the order
-            j = bisect.bisect_right(self.times, t, lo=self._start)
+            j = bisect.bisect_right(self.times, t, lo=self.start)
             self.times.insert(j, t)
             self.items.insert(j, item)
 
     @property
     def last_time(self) -> int | None:
-        return self.times[-1] if len(self.times) > self._start else None
+        return self.times[-1] if len(self.times) > self.start else None
 
     def trim(self, keep_from: int) -> None:
-        self.dropped_before = max(self.dropped_before, keep_from)
-        start = bisect.bisect_left(self.times, keep_from, lo=self._start)
-        for j in range(self._start, start):
+        start = bisect.bisect_left(self.times, keep_from, lo=self.start)
+        for j in range(self.start, start):
             self.items[j] = None  # free the message now; the list slot goes at compaction
-        self._start = start
-        if self._start > 1024 and self._start * 2 > len(self.times):
-            del self.times[: self._start]
-            del self.items[: self._start]
-            self._start = 0
+        self.start = start
+        if self.start > 1024 and self.start * 2 > len(self.times):
+            del self.times[: self.start]
+            del self.items[: self.start]
+            self.start = 0
 
     def last_before(self, t: int, not_before: int) -> int | None:
-        j = bisect.bisect_left(self.times, t, lo=self._start) - 1
-        return j if j >= self._start and self.times[j] >= not_before else None
+        j = bisect.bisect_left(self.times, t, lo=self.start) - 1
+        return j if j >= self.start and self.times[j] >= not_before else None
 
     def between(self, a: int, b: int) -> range:
         """Indices of the messages with a <= t < b."""
         return range(
-            bisect.bisect_left(self.times, a, lo=self._start),
-            bisect.bisect_left(self.times, b, lo=self._start),
+            bisect.bisect_left(self.times, a, lo=self.start),
+            bisect.bisect_left(self.times, b, lo=self.start),
         )
 
     def nearest(self, t: int, tolerance: int) -> int | None:
-        j = bisect.bisect_left(self.times, t, lo=self._start)
+        j = bisect.bisect_left(self.times, t, lo=self.start)
         best = None
         for c in (j - 1, j):
-            if self._start <= c < len(self.times):
+            if self.start <= c < len(self.times):
                 d = abs(self.times[c] - t)
                 if d <= tolerance and (best is None or d < abs(self.times[best] - t)):
                     best = c
         return best
 
 
-@dataclass
+@dataclass(slots=True)
 class Lazy:
     """A message kept undecoded until a trial needs it."""
 
@@ -197,7 +199,7 @@ class Lazy:
         return self.value
 
 
-@dataclass
+@dataclass(slots=True)
 class Frame:
     """A camera frame: the image, its size, kept at full size only until it is cropped."""
 
@@ -206,6 +208,17 @@ class Frame:
     small: np.ndarray | None = None  # cropped and resized, uint8 [S, S, 3]
     lazy: Lazy | None = None  # compressed frames are decoded on use
     error: str | None = None
+    pending: Future[Frame] | None = None  # being cropped and resized in a worker thread
+
+
+@dataclass
+class Gap:
+    """Log times ``[lo, hi]`` (ns) whose messages were lost in a damaged chunk (``hi`` None:
+    not known yet, up to the end)."""
+
+    lo: int
+    hi: int | None
+    where: str
 
 
 @dataclass(frozen=True)
@@ -231,22 +244,44 @@ class Aligner:
         default_factory=lambda: {k: _Buffer() for k in ("image", "ft", "tactile")}
     )
     pending: list[Event] = field(default_factory=list)
+    gaps: list[Gap] = field(default_factory=list)
     now: int = -(2**62)
     n_events: int = 0
+    _next_trim: int = -(2**62)
+    _wait: int = 0  # tolerance + reorder slack: a trial resolves once the log is this past t_end
+
+    def __post_init__(self) -> None:
+        self._wait = self.cfg.tolerance_ns + self.cfg.reorder_ns
 
     # -- intake
 
-    def add(self, kind: str, t: int, item: Any, where: str) -> None:
+    def add(self, kind: str, t: int, item: Any, where_topic: str) -> None:
+        """Add one message of stream ``kind`` at log time ``t``; ``where_topic`` names the file
+        and topic for an error."""
         buf = self.buffers[kind]
-        last = buf.last_time
-        if last is not None and t < last - self.cfg.reorder_ns:
+        times = buf.times
+        if len(times) > buf.start and t < times[-1] - self.cfg.reorder_ns:
             self.bad.reject(
-                f"{where}: logged after a message {(last - t) / NS:.3f} s newer on the same"
-                f" topic (out of order by more than {REORDER_SLACK_S} s)"
+                f"{where_topic} at log time {t}: logged after a message"
+                f" {(times[-1] - t) / NS:.3f} s newer on the same topic (out of order by more"
+                f" than {REORDER_SLACK_S} s)"
             )
             return
         buf.add(t, item)
-        self._advance(t)
+        if t > self.now:
+            self.now = t
+        # most messages resolve nothing and trim nothing: skip the call then
+        if self.now >= self._next_trim or (
+            self.pending and self.pending[0].t_end + self._wait < self.now
+        ):
+            self._advance(t)
+
+    def add_gap(self, lo: int, hi: int | None, where: str) -> Gap:
+        """Messages from ``lo`` to ``hi`` are lost: a trial that needs any of them is a bad
+        record (its sample would silently differ)."""
+        gap = Gap(lo, hi, where)
+        self.gaps.append(gap)
+        return gap
 
     def add_event(self, t: int, event: Event) -> None:
         self.n_events += 1
@@ -257,8 +292,13 @@ class Aligner:
         if t > self.now:
             self.now = t
         wait = self.cfg.tolerance_ns + self.cfg.reorder_ns
+        resolved = False
         while self.pending and self.pending[0].t_end + wait < self.now:
             self._resolve(self.pending.pop(0))
+            resolved = True
+        if not resolved and self.now < self._next_trim:
+            return  # trimming a few times per second of log keeps memory flat, and is cheap
+        self._next_trim = self.now + TRIM_EVERY_NS
         keep_from = self.now - self.cfg.history_ns
         if self.pending:  # keep what the waiting trials will need
             lookback = max(self.cfg.max_image_age_ns, self.cfg.pre_contact_ns)
@@ -276,7 +316,9 @@ class Aligner:
         self.finish()
         for k in self.buffers:
             self.buffers[k] = _Buffer()
+        self.gaps = []
         self.now = -(2**62)
+        self._next_trim = -(2**62)
 
     # -- slicing one trial
 
@@ -285,6 +327,19 @@ class Aligner:
         return np.stack([buf.items[j].get() for j in idx])
 
     def _resolve(self, e: Event) -> None:
+        cfg = self.cfg
+        # the messages the sample depends on: the sensors' windows, and the time from the
+        # camera frame it takes (else the whole image window) to contact, since a lost frame
+        # there would have been the last before contact
+        cam = self.buffers["image"]
+        j = cam.last_before(e.t_contact, e.t_contact - cfg.max_image_age_ns)
+        image_from = e.t_contact - cfg.max_image_age_ns if j is None else cam.times[j]
+        lo = min(image_from, e.t_contact - max(cfg.pre_contact_ns, cfg.tolerance_ns))
+        hi = e.t_end + cfg.tolerance_ns
+        for gap in self.gaps:
+            if gap.lo <= hi and (gap.hi is None or lo <= gap.hi):
+                self.bad.reject(f"{e.where}: needs messages lost in the damaged {gap.where}")
+                return
         try:
             sample = self._slice(e)
         except _TrialError as err:
@@ -306,11 +361,12 @@ class Aligner:
         cam = self.buffers["image"]
         j = cam.last_before(e.t_contact, e.t_contact - cfg.max_image_age_ns)
         if j is None:
-            self._check_kept(e, "image", e.t_contact - cfg.max_image_age_ns)
+            self._check_kept(e, e.t_contact - cfg.max_image_age_ns)
             raise _TrialError(
                 f"no camera frame in the {cfg.max_image_age_ns / NS:g} s before contact"
                 f" (t_contact {e.t_contact})"
             )
+        self._check_kept(e, cam.times[j])
         frame: Frame = cam.items[j]
         small, window = self._frame_image(frame)
         px, py = e.point
@@ -347,6 +403,15 @@ class Aligner:
         }
 
     def _frame_image(self, frame: Frame) -> tuple[np.ndarray, Window]:
+        if frame.pending is not None:
+            done = frame.pending.result()
+            frame.width, frame.height, frame.small, frame.error = (
+                done.width,
+                done.height,
+                done.small,
+                done.error,
+            )
+            frame.pending = None
         window = self.cfg.layout.window(frame.width, frame.height)
         if frame.small is None:
             if frame.error is None and frame.lazy is not None:
@@ -362,10 +427,11 @@ class Aligner:
         assert frame.small is not None
         return frame.small, window
 
-    def _check_kept(self, e: Event, kind: str, since: int) -> None:
-        """Raise when messages of ``kind`` from ``since`` on may already have been dropped:
-        the event came too late for the history the converter keeps."""
-        if since < self.buffers[kind].dropped_before:
+    def _check_kept(self, e: Event, since: int) -> None:
+        """Raise when the trial needs messages from ``since`` on, more than ``history_s``
+        before its event was logged: the converter keeps only that much (so that memory does
+        not grow with the log), whatever else happens to be still in memory."""
+        if since < e.logged_at - self.cfg.history_ns:
             raise _TrialError(
                 f"the event was logged {(e.logged_at - e.t_contact) / NS:.1f} s after its"
                 f" contact, and the messages it needs are older than the"
@@ -374,7 +440,7 @@ class Aligner:
 
     def _pre_contact(self, kind: str, e: Event, topic: str) -> np.ndarray:
         start = e.t_contact - self.cfg.pre_contact_ns
-        self._check_kept(e, kind, start)
+        self._check_kept(e, start)
         idx = self.buffers[kind].between(start, e.t_contact)
         if len(idx) == 0:
             raise _TrialError(
@@ -391,7 +457,7 @@ class Aligner:
         buf = self.buffers[kind]
         idx = []
         for name, t in times:
-            self._check_kept(e, kind, t - self.cfg.tolerance_ns)
+            self._check_kept(e, t - self.cfg.tolerance_ns)
             j = buf.nearest(t, self.cfg.tolerance_ns)
             if j is None:
                 raise _TrialError(
