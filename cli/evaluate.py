@@ -4,14 +4,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import typer
 from rich.console import Console
 
 from vtdata.errors import VtError
-from vtmodels.evaluate import BUDGETS, EvalConfig, EvalSummary, collect, emit_jobs, evaluate
-from vtmodels.leaderboard import paper_dataset, reported_rows
+from vtmodels.budgets import BUDGETS
 
 from .leaderboard import print_leaderboard
 from .options import parse_ints, parse_names
@@ -20,8 +19,16 @@ from .progress import progress_bar
 _BUDGET_HELP = "; ".join(f"{b.name}: {b.description}" for b in BUDGETS.values())
 
 
+if TYPE_CHECKING:
+    from vtmodels.evaluate import EvalSummary
+
+
 def print_summary(summary: EvalSummary, console: Console) -> None:
     """The leaderboard of this evaluation beside the paper's figures for the same dataset."""
+    import pandas as pd
+
+    from vtmodels.leaderboard import paper_dataset, reported_rows
+
     df = summary.leaderboard
     if df is not None and len(df):
         datasets = {paper_dataset(d) for d in df["dataset"]}
@@ -105,6 +112,8 @@ def eval_command(
     """Cross-validate models: train each on every fold's training part, score the fold's fixed
     episodes (the same for every model), write one results file per (model, setting, fold),
     the leaderboard CSV (AUROC mean ± sd over folds, ddof = 1) and ROC curve PNGs."""
+    from vtmodels.evaluate import EvalConfig, collect, emit_jobs, evaluate
+
     console = Console()
     if collect_only:
         print_summary(collect(output), console)

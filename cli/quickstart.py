@@ -8,13 +8,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from vtmodels.evaluate import (
-    QUICKSTART_PROFILE,
-    QUICKSTART_SCALE,
-    EvalConfig,
-    fastest_precision,
-    quickstart,
-)
+from vtmodels.budgets import QUICKSTART_PROFILE, QUICKSTART_SCALE
 
 from .evaluate import parse_ints, parse_names, print_summary
 from .progress import progress_bar
@@ -39,6 +33,8 @@ def quickstart_command(
     """The whole chain on the built-in simulator in a few minutes on 2 CPU cores: simulate ->
     split (5 folds, seen and unseen) -> train and score baseline, AGN, AGN-T -> leaderboard.
     The quick budget only shows the chain working; its AUROC is not a benchmark figure."""
+    from vtmodels.evaluate import EvalConfig, fastest_precision, quickstart
+
     console = Console()
     cfg = EvalConfig(
         models=parse_names(models),

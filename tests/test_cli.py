@@ -21,9 +21,9 @@ from vtcli.app import COMMANDS, GROUPS, load_command
 # Libraries that cost from 0.1 s (cv2, h5py) to 1.5 s (torch) to import.
 HEAVY = ("torch", "torchvision", "sklearn", "scipy", "pandas", "matplotlib", "cv2", "h5py", "mcap")
 
-# Commands whose help names registry entries or budgets that live beside the models
-# (vtmodels.registry.MODELS, vtmodels.evaluate.BUDGETS): their --help imports torch.
-NEEDS_MODELS = {"train", "eval", "quickstart"}
+# Commands whose help names registry entries that live beside the models
+# (vtmodels.registry.MODELS): their --help imports torch.
+NEEDS_MODELS = {"train"}
 
 _PROBE = """
 import json, sys

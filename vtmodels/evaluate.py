@@ -82,6 +82,7 @@ from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES
 from vtdata.splits import Splits, load_splits, make_splits, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
+from vtmodels.budgets import BUDGETS, CUSTOM_BUDGET, QUICKSTART_PROFILE, QUICKSTART_SCALE
 from vtmodels.checkpoint import load_checkpoint
 from vtmodels.leaderboard import rows_from_results, write_csv
 from vtmodels.predict import predict_scores
@@ -115,44 +116,6 @@ LEADERBOARD_FILE = "leaderboard.csv"
 
 # --------------------------------------------------------------------------------------------
 # Budgets and configuration
-
-
-@dataclass(frozen=True)
-class Budget:
-    """A named training budget: ``epochs`` over the fold's training episodes, at most
-    ``max_steps_per_epoch`` optimiser steps (batch 32) per epoch (None: the whole epoch)."""
-
-    name: str
-    epochs: int
-    max_steps_per_epoch: int | None
-    description: str
-    curve_every: int = 0  # test loss on the training curve every N epochs (0: never)
-
-
-BUDGETS: dict[str, Budget] = {
-    "quick": Budget(
-        "quick",
-        epochs=1,
-        max_steps_per_epoch=3,
-        description="smoke test: 1 epoch of 3 steps; the quickstart's (30 folds in ~80 s here)",
-    ),
-    "cpu": Budget(
-        "cpu",
-        epochs=2,
-        max_steps_per_epoch=5,
-        description="2 epochs of 5 steps (320 queries) per fold: 30 folds of sim-vtgp at scale"
-        " 0.1 in ~8 min on 2 cores with --precision bf16; barely trained",
-    ),
-    "paper": Budget(
-        "paper",
-        epochs=1000,
-        max_steps_per_epoch=None,
-        description="the paper's protocol (section III-A): 1000 full epochs; days per fold on a"
-        " CPU, needs a GPU",
-        curve_every=10,
-    ),
-}
-CUSTOM_BUDGET = "custom"
 
 
 @dataclass(frozen=True)
@@ -955,10 +918,6 @@ def score_reference_to_file(
     }
     result = score_reference(name, ds, splits, fold, setting, lists)
     return write_result(result, out / result_file_name(name, setting, fold))
-
-
-QUICKSTART_PROFILE = "sim-vtgp"
-QUICKSTART_SCALE = 0.05
 
 
 def fastest_precision(device: str = "cpu") -> str:
