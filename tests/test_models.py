@@ -158,7 +158,10 @@ def test_masks_in_the_batch_factory_are_the_papers_disks() -> None:
 def test_full_size_models_have_the_papers_shapes() -> None:
     model = build_model("agn-t")
     assert isinstance(model, AGN)
-    assert model.query_fc.in_features == 64 * 11 * 11 and model.query_fc.out_features == 64
+    fc = model.query_fc  # the fc per cell: a 1x1 convolution 64 -> 64
+    assert isinstance(fc, torch.nn.Conv2d) and fc.weight.shape == (64, 64, 1, 1)
+    tiled = build_model("agn-t-tiled").query_fc  # the literal fc over the flattened map
+    assert isinstance(tiled, torch.nn.Linear) and tiled.weight.shape == (64, 64 * 11 * 11)
     assert model.touch_mlp is not None and model.touch_mlp[0].in_features == 54
     assert model.affordance_mlp[0].in_features == len(AFFORDANCES)
     convt = [m for m in model.usb.modules() if isinstance(m, torch.nn.ConvTranspose2d)]
@@ -235,3 +238,15 @@ def test_cnn_pools_before_relu_exactly_like_relu_before_pool() -> None:
 
     assert torch.equal(cnn(x), paper_order(x))
     assert all(torch.equal(a, b) for a, b in zip(grads(cnn(x)), grads(paper_order(x)), strict=True))
+
+
+@pytest.mark.parametrize("name", ["baseline", "agn", "agn-t"])
+def test_tiled_maps_repeat_with_the_upsampling_stride_and_spatial_maps_do_not(name: str) -> None:
+    """With a tiled query every USB input cell is the same vector, so away from the borders the
+    map repeats every 8 px exactly; the spatial query map breaks that on any input."""
+    for model_name, periodic in ((name, False), (f"{name}-tiled", True)):
+        model = build_tiny(model_name)
+        with torch.no_grad():
+            m = model(make_batch(b=2, seed=5, touch_dim=model.config.touch_dim))["logit"][:, 0]
+        inner, shifted = m[:, 24:56, 24:56], m[:, 32:64, 32:64]
+        assert torch.equal(inner, shifted) is periodic, model_name

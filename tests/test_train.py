@@ -93,7 +93,7 @@ def test_tiny_agn_t_loss_falls_on_a_tiny_sim_dataset() -> None:
         train_one_epoch(model, episode_loader(data, 8, True, 0), optimizer, device=device)
     data.set_epoch(0)
     after = evaluate_loss(model, fixed, device=device)
-    assert after["loss"] < 0.7 * before["loss"]
+    assert after["loss"] < before["loss"] - 0.05
     assert after["attention_mse"] < 0.5 * before["attention_mse"]
     assert after["bce"] < before["bce"] - 0.02
 

@@ -7,9 +7,9 @@ its touch vector. Output: an affordance map ``M``, the probability of success at
 
 Blocks, as the paper names them (shapes for the default config, ``B`` episodes, ``K`` supports)::
 
-    CQB  query image (B,3,88,88) --CNN--> (B,64,11,11) --fc--> (B,64) ┐
-         affordance one-hot (B,4) --MLP--> (B,64) ──────────────────┴ concat, merge --> (B,64)
-         tiled --> (B,64,11,11)
+    CQB  query image (B,3,88,88) --CNN--> (B,64,11,11) --fc as 1x1 conv--> (B,64,11,11) ┐
+         affordance one-hot (B,4) --MLP--> (B,64), tiled --> (B,64,11,11) ─────────────┴ concat,
+         merge (1x1 conv) --> (B,64,11,11)
     PEB  support images (B·K,3,88,88) --CNN--> (B·K,64,11,11) --channel attention--> (B·K,64,11,11)
          --fc--> (B·K,64) ┐   (attention map (B·K,88,88) is trained against the exploration mask)
          touch (B·K,D) --MLP--> (B·K,64) ┴ concat, merge --> (B,K,64)
@@ -31,13 +31,28 @@ loss" means.
 Choices where the paper is silent or ambiguous (each alternative that is cheap is a registry
 entry in :mod:`vtmodels.registry`):
 
+* **The query pathway is spatial.** Read literally, the CQB's fc turns the query's 64 x 11 x 11
+  map into one vector that is then "repeated 11 x 11 times", and the PEB's two vectors are tiled
+  too: every cell of the USB's input is then the same vector, the USB is translation-equivariant,
+  so away from the borders the map repeats with the ConvTranspose stride (8 px) and cannot put
+  its maximum where the object is. The paper calls its network "akin to a semantic segmentation
+  network" (FCN, Mask R-CNN), and those predict each pixel from spatial features; FCN (Long et
+  al. 2015) reads a fully connected layer as a convolution. Our default applies the CQB's fc as
+  a 1x1 convolution (the same 64 -> 64 weights at every cell, ``query_pathway="spatial"``), tiles
+  the affordance vector over the grid and merges the two with a 1x1 convolution (the "merge"
+  applied per cell); only the query is spatial, the support vectors stay tiled as the paper
+  says. The literal reading is ``query_pathway="tiled"`` (fc over the flattened map, then tiled;
+  registry entries ``agn-tiled``, ``agn-t-tiled``, ``baseline-tiled``), so the difference is
+  measured (``tests/test_localisation.py`` fits a synthetic localisation task with one and not
+  with the other).
 * **Hidden CNN widths.** Only the CNN's output (64 x 11 x 11) is given. We use 16 and 32 channels
   for the first two 5x5 convolutions, doubling up to the stated 64, each followed by ReLU and 2x2
   max pooling (88 -> 44 -> 22 -> 11). The query and support CNNs have the same configuration and
   separate weights ("the configurations ... are the same"; sharing is not stated).
 * **MLPs and merges.** "A hidden layer that converts the dimension to 64": ``Linear + ReLU``. Each
-  "concatenated and merged" is ``Linear(2 * 64, 64) + ReLU``; with ``modality="none"`` the support
-  merge takes the 64-d vision vector alone.
+  "concatenated and merged" is ``Linear(2 * 64, 64) + ReLU`` (for the query, its per-cell form, a
+  1x1 convolution); with ``modality="none"`` the support merge takes the 64-d vision vector
+  alone.
 * **Channel attention module and its attention map.** The paper calls it a channel attention
   module yet trains its "attention map" against a spatial region, so it must yield a spatial
   map. We use squeeze-and-excitation channel weights ``w = sigmoid(W2 relu(W1 avgpool(F)))``
@@ -81,6 +96,7 @@ from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 
 FEATURE_GRID = IMAGE_SIZE // 8  # 88 -> 44 -> 22 -> 11 after three 2x2 max poolings
+QUERY_PATHWAYS = ("spatial", "tiled")
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
 UPSAMPLE_KERNELS = (5, 6)  # kernel + output_padding = 6 doubles the size at stride 2, padding 2
 
@@ -93,6 +109,7 @@ class AGNConfig:
 
     modality: str = "ft"  # touch input of the supports: none | ft | tactile | ft+tactile
     n_affordances: int = len(AFFORDANCES)  # length of the affordance one-hot
+    query_pathway: str = "spatial"  # CQB fc: spatial (1x1 conv per cell) | tiled (paper, literal)
     conv_channels: tuple[int, int] = (16, 32)  # first two 5x5 convs; the third has feature_dim
     feature_dim: int = 64  # the paper's 64: CNN output channels and every feature vector
     attention_reduction: int = 4  # squeeze-and-excitation bottleneck: feature_dim // reduction
@@ -103,6 +120,7 @@ class AGNConfig:
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
             raise VtError(f"modality {self.modality!r} is not one of {', '.join(MODALITIES)}")
+        check_query_pathway(self.query_pathway)
         if self.channel_reduction not in CHANNEL_REDUCTIONS:
             raise VtError(
                 f"channel_reduction {self.channel_reduction!r} is not one of "
@@ -157,6 +175,40 @@ class ImageCNN(nn.Module):
 def dense(n_in: int, n_out: int) -> nn.Sequential:
     """One hidden layer: ``relu(W x + b)``."""
     return nn.Sequential(nn.Linear(n_in, n_out), nn.ReLU())
+
+
+def dense_per_cell(n_in: int, n_out: int) -> nn.Sequential:
+    """:func:`dense` applied at every cell of a map: ``relu(conv1x1(x))``, (B, n_in, H, W) ->
+    (B, n_out, H, W)."""
+    return nn.Sequential(nn.Conv2d(n_in, n_out, 1), nn.ReLU())
+
+
+def check_query_pathway(pathway: str) -> None:
+    if pathway not in QUERY_PATHWAYS:
+        raise VtError(f"query_pathway {pathway!r} is not one of {', '.join(QUERY_PATHWAYS)}")
+
+
+class TiledQueryFC(nn.Linear):
+    """The CQB's fc read literally: one vector from the whole map, tiled back over the grid.
+
+    (B, C, 11, 11) --flatten--> (B, C·121) --Linear--> (B, C) --tile--> (B, C, 11, 11), every
+    cell the same vector.
+    """
+
+    def __init__(self, channels: int) -> None:
+        super().__init__(channels * FEATURE_GRID * FEATURE_GRID, channels)
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        return tile(super().forward(features.flatten(1)), features.shape[-1])
+
+
+def query_fc(pathway: str, channels: int) -> nn.Module:
+    """The CQB's fc for ``pathway``: ``spatial``, a 1x1 convolution (the fc's per-cell form,
+    (B, C, 11, 11) -> (B, C, 11, 11)); ``tiled``, :class:`TiledQueryFC`."""
+    check_query_pathway(pathway)
+    if pathway == "spatial":
+        return nn.Conv2d(channels, channels, 1)
+    return TiledQueryFC(channels)
 
 
 class ChannelAttention(nn.Module):
@@ -280,9 +332,9 @@ class AGN(nn.Module):
         cells = d * FEATURE_GRID * FEATURE_GRID
         # Current Query Block
         self.query_cnn = ImageCNN(config.conv_channels, d)
-        self.query_fc = nn.Linear(cells, d)
+        self.query_fc = query_fc(config.query_pathway, d)
         self.affordance_mlp = dense(config.n_affordances, d)
-        self.query_merge = dense(2 * d, d)
+        self.query_merge = dense_per_cell(2 * d, d)
         # Previous Explorations Block
         self.support_cnn = ImageCNN(config.conv_channels, d)
         self.attention = ChannelAttention(d, config.attention_reduction)
@@ -309,10 +361,10 @@ class AGN(nn.Module):
         support = batch["support_image"]  # (B, K, 3, 88, 88)
         b, k = support.shape[:2]
 
-        # CQB: query image and affordance type -> one vector, tiled.
-        query = self.query_fc(self.query_cnn(batch["query_image"]).flatten(1))  # (B, 64)
-        affordance = self.affordance_mlp(batch["affordance"])  # (B, 64)
-        query = self.query_merge(torch.cat([query, affordance], 1))  # (B, 64)
+        # CQB: query image and affordance type -> a map (spatial, or one vector tiled).
+        query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, 11, 11)
+        affordance = tile(self.affordance_mlp(batch["affordance"]))  # (B, 64, 11, 11)
+        query = self.query_merge(torch.cat([query, affordance], 1))  # (B, 64, 11, 11)
 
         # PEB: each support through CNN, attention, fc; fused with its touch vector.
         features = self.support_cnn(support.flatten(0, 1))  # (B·K, 64, 11, 11)
@@ -324,8 +376,8 @@ class AGN(nn.Module):
         supports = self.support_merge(vision).reshape(b, k, -1)  # (B, K, 64)
         positive, negative = group_means(supports, batch["support_label"])  # 2 x (B, 64)
 
-        # USB: three tiled maps -> 64 channels -> 1 x 88 x 88.
-        fused = torch.cat([tile(query), tile(positive), tile(negative)], 1)  # (B, 192, 11, 11)
+        # USB: the query map and the two tiled support vectors -> 64 channels -> 1 x 88 x 88.
+        fused = torch.cat([query, tile(positive), tile(negative)], 1)  # (B, 192, 11, 11)
         if self.reduce is not None:
             fused = self.reduce(fused)  # (B, 64, 11, 11)
         else:

@@ -8,7 +8,7 @@ its attention loss. We therefore reconstruct the baseline as the AGN of :mod:`vt
 those two parts removed, and nothing else changed (same CNNs, fc layers, touch MLP, group means,
 channel reduction and USB), so that a difference in score is the difference the paper studies:
 
-    query image (B,3,88,88) --CNN--> (B,64,11,11) --fc--> (B,64), tiled
+    query image (B,3,88,88) --CNN--> (B,64,11,11) --fc as 1x1 conv--> (B,64,11,11)
     support images (B·K,3,88,88) --CNN--> (B·K,64,11,11) --fc--> (B·K,64) ┐
     F/T (B·K,6) --MLP--> (B·K,64) ───────────────────────────────────────┴ merge --> (B,K,64)
     positive mean, negative mean --> 2 x (B,64), tiled
@@ -19,7 +19,9 @@ channel reduction and USB), so that a difference in score is the difference the 
 Without the affordance input the network answers one affordance: it is trained and scored on
 episodes of ``config.affordance`` only ("one affordance at a time"). Vision + F/T is the
 published setting (``modality="ft"``); the layer widths are those of :class:`AGNConfig`, as
-Veres et al.'s exact widths are not restated in the AGN paper.
+Veres et al.'s exact widths are not restated in the AGN paper. The query pathway is the AGN's:
+spatial by default (the fc applied per cell, see :mod:`vtmodels.agn`), the literal tiled vector
+as ``query_pathway="tiled"`` (registry entry ``baseline-tiled``).
 """
 
 from __future__ import annotations
@@ -38,10 +40,12 @@ from vtmodels.agn import (
     Batch,
     ImageCNN,
     UpSamplingBlock,
+    check_query_pathway,
     dense,
     group_means,
     init_parameters,
     point_bce,
+    query_fc,
     tile,
 )
 
@@ -52,6 +56,7 @@ class BaselineConfig:
 
     affordance: str = "grasp"  # the one affordance this model is trained and scored on
     modality: str = "ft"  # Veres et al.: vision + wrist F/T
+    query_pathway: str = "spatial"  # as AGNConfig.query_pathway: spatial | tiled
     conv_channels: tuple[int, int] = (16, 32)
     feature_dim: int = 64
     upsample_kernel: int = 6
@@ -61,6 +66,7 @@ class BaselineConfig:
             raise VtError(f"affordance {self.affordance!r} is not one of {', '.join(AFFORDANCES)}")
         if self.modality not in MODALITIES:
             raise VtError(f"modality {self.modality!r} is not one of {', '.join(MODALITIES)}")
+        check_query_pathway(self.query_pathway)
         if self.upsample_kernel not in UPSAMPLE_KERNELS:
             raise VtError(f"upsample_kernel {self.upsample_kernel} must be 5 or 6")
         if self.feature_dim % 4:
@@ -84,7 +90,7 @@ class Baseline(nn.Module):
         d = config.feature_dim
         cells = d * FEATURE_GRID * FEATURE_GRID
         self.query_cnn = ImageCNN(config.conv_channels, d)
-        self.query_fc = nn.Linear(cells, d)
+        self.query_fc = query_fc(config.query_pathway, d)
         self.support_cnn = ImageCNN(config.conv_channels, d)
         self.support_fc = nn.Linear(cells, d)
         self.touch_mlp = dense(config.touch_dim, d) if config.touch_dim else None
@@ -102,14 +108,14 @@ class Baseline(nn.Module):
         """Returns ``map`` (B, 1, 88, 88) in [0, 1] and its ``logit`` (fp32)."""
         support = batch["support_image"]  # (B, K, 3, 88, 88)
         b, k = support.shape[:2]
-        query = self.query_fc(self.query_cnn(batch["query_image"]).flatten(1))  # (B, 64)
+        query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, 11, 11)
         vision = self.support_fc(self.support_cnn(support.flatten(0, 1)).flatten(1))  # (B·K, 64)
         if self.touch_mlp is not None:
             touch = self.touch_mlp(batch["support_touch"].flatten(0, 1))  # (B·K, 64)
             vision = torch.cat([vision, touch], 1)  # (B·K, 128)
         supports = self.support_merge(vision).reshape(b, k, -1)  # (B, K, 64)
         positive, negative = group_means(supports, batch["support_label"])  # 2 x (B, 64)
-        fused = torch.cat([tile(query), tile(positive), tile(negative)], 1)  # (B, 192, 11, 11)
+        fused = torch.cat([query, tile(positive), tile(negative)], 1)  # (B, 192, 11, 11)
         logit = self.usb(self.reduce(fused)).float()  # (B, 1, 88, 88)
         return {"map": torch.sigmoid(logit), "logit": logit}
 

@@ -139,6 +139,24 @@ NOTES: dict[str, RecipeNotes] = {
         PAPER,
         _TRAIN_AGN.format(name="agn-t-interp"),
     ),
+    "baseline-tiled": RecipeNotes(
+        "",
+        "III-A (literal query pathway, ablation)",
+        VERES_2020 + ", as reconstructed in vtmodels.baseline",
+        _TRAIN_AGN.format(name="baseline-tiled") + " --affordance grasp",
+    ),
+    "agn-tiled": RecipeNotes(
+        "",
+        "III-A (literal query pathway, ablation)",
+        PAPER,
+        _TRAIN_AGN.format(name="agn-tiled"),
+    ),
+    "agn-t-tiled": RecipeNotes(
+        "",
+        "III-A (literal query pathway, ablation)",
+        PAPER,
+        _TRAIN_AGN.format(name="agn-t-tiled"),
+    ),
     LOCATION_MODEL: RecipeNotes(
         "location classifier",
         "III",
