@@ -24,7 +24,7 @@ from rich.progress import (
 )
 
 from vtmodels.registry import DESCRIPTIONS, MODELS
-from vtmodels.train import TrainConfig, train_from_files
+from vtmodels.train import DEFAULT_RECIPE, RECIPES, TrainConfig, train_from_files
 
 
 def _make_command(name: str) -> Any:
@@ -73,9 +73,17 @@ def _make_command(name: str) -> Any:
         batch_size: int = typer.Option(
             32, "--batch-size", help="Episodes per step (per process under torchrun)."
         ),
-        lr: float = typer.Option(5e-4, "--lr", help="Adam learning rate (paper: 5e-4)."),
-        weight_decay: float = typer.Option(
-            2e-4, "--weight-decay", help="Adam L2 weight decay (paper: 2e-4)."
+        recipe: str = typer.Option(
+            DEFAULT_RECIPE,
+            "--recipe",
+            help=f"Training recipe: {', '.join(RECIPES)} (default {DEFAULT_RECIPE}; paper: the "
+            "paper's Adam 5e-4, weight decay 2e-4, no normalisation).",
+        ),
+        lr: float | None = typer.Option(
+            None, "--lr", help="Adam learning rate (default: the recipe's; paper: 5e-4)."
+        ),
+        weight_decay: float | None = typer.Option(
+            None, "--weight-decay", help="Adam L2 weight decay (default: the recipe's; 2e-4)."
         ),
         seed: int = typer.Option(0, "--seed", help="Seed of weights, supports, flips, order."),
         augment: bool = typer.Option(
@@ -109,6 +117,7 @@ def _make_command(name: str) -> Any:
             max_steps=max_steps,
             max_steps_per_epoch=max_steps_per_epoch,
             batch_size=batch_size,
+            recipe=recipe,
             lr=lr,
             weight_decay=weight_decay,
             seed=seed,

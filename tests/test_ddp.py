@@ -25,7 +25,7 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def run_rank(rank: int, world: int, port: int, out: str) -> None:
+def run_rank(rank: int, world: int, port: int, out: str, recipe: str) -> None:
     """One torchrun-style worker: the environment torchrun sets, then the library call."""
     os.environ.update(
         RANK=str(rank),
@@ -36,13 +36,15 @@ def run_rank(rank: int, world: int, port: int, out: str) -> None:
     )
     torch.set_num_threads(1)
     ds = learnable_dataset()
-    train(ds, two_fold(ds), tiny_cfg(batch_size=BATCH_PER_RANK), Path(out))
+    train(ds, two_fold(ds), tiny_cfg(batch_size=BATCH_PER_RANK, recipe=recipe), Path(out))
 
 
 @pytest.mark.slow
 def test_two_gloo_ranks_hold_identical_weights(tmp_path: Path) -> None:
+    """Under the paper's recipe (no batch norm: each rank's batch statistics would differ from
+    those of the union), two ranks train exactly what one process does on both batches."""
     out = tmp_path / "ddp"
-    mp.spawn(run_rank, args=(2, free_port(), str(out)), nprocs=2, join=True)
+    mp.spawn(run_rank, args=(2, free_port(), str(out), "paper"), nprocs=2, join=True)
     meta = json.loads((out / "checkpoint.json").read_text())
     assert meta["world_size"] == 2 and meta["epoch"] == 2 and meta["step"] == 4
     digests = meta["rank_weights_sha256"]  # each rank's own weights, gathered at the checkpoint
@@ -54,11 +56,25 @@ def test_two_gloo_ranks_hold_identical_weights(tmp_path: Path) -> None:
     ddp_model, _ = load_checkpoint(out)
     assert weights_digest(ddp_model) == digests[0]
     ds = learnable_dataset()
-    single = train(ds, two_fold(ds), tiny_cfg(batch_size=2 * BATCH_PER_RANK), tmp_path / "one")
+    single_cfg = tiny_cfg(batch_size=2 * BATCH_PER_RANK, recipe="paper")
+    single = train(ds, two_fold(ds), single_cfg, tmp_path / "one")
     ddp_weights = load_file(str(out / "model.safetensors"))
     one_weights = load_file(str(single / "model.safetensors"))
-    initial = resolve_model(tiny_cfg())[2].state_dict()
+    initial = resolve_model(single_cfg)[2].state_dict()
     for key, value in one_weights.items():
         torch.testing.assert_close(ddp_weights[key], value, rtol=1e-4, atol=1e-5, msg=key)
     moved = [k for k in initial if not torch.allclose(initial[k], ddp_weights[k], atol=1e-4)]
     assert len(moved) == len(initial)
+
+
+@pytest.mark.slow
+def test_batch_norm_statistics_are_rank_zeros_on_every_rank(tmp_path: Path) -> None:
+    """Under the fast recipe (batch norm) each rank updates its running statistics from its own
+    batch; the checkpoint shares rank 0's, so every rank holds the same weights and buffers."""
+    out = tmp_path / "ddp"
+    mp.spawn(run_rank, args=(2, free_port(), str(out), "fast"), nprocs=2, join=True)
+    meta = json.loads((out / "checkpoint.json").read_text())
+    digests = meta["rank_weights_sha256"]
+    assert len(digests) == 2 and digests[0] == digests[1]
+    weights = load_file(str(out / "model.safetensors"))
+    assert any(k.endswith("running_var") for k in weights)

@@ -8,6 +8,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import torch
+from sklearn.metrics import roc_auc_score
 
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES, MASK_RADIUS_PX
@@ -16,6 +17,7 @@ from vtmodels.agn import (
     AGN,
     AGNConfig,
     group_means,
+    pixel_auroc,
     reduce_channels_by_interpolation,
     value_at_points,
 )
@@ -250,3 +252,25 @@ def test_tiled_maps_repeat_with_the_upsampling_stride_and_spatial_maps_do_not(na
             m = model(make_batch(b=2, seed=5, touch_dim=model.config.touch_dim))["logit"][:, 0]
         inner, shifted = m[:, 24:56, 24:56], m[:, 32:64, 32:64]
         assert torch.equal(inner, shifted) is periodic, model_name
+
+
+def test_pixel_auroc_is_sklearns_with_ties() -> None:
+    rng = np.random.default_rng(3)
+    labels = rng.random((2, 3, 88, 88)) < 0.02
+    scores = np.round(rng.random(labels.shape) + 0.3 * labels, 2)  # rounded: many ties
+    got = pixel_auroc(torch.from_numpy(scores).float(), torch.from_numpy(labels).float())
+    want = roc_auc_score(labels.ravel(), np.float32(scores).ravel())
+    assert got == pytest.approx(want, abs=1e-12)
+    assert math.isnan(pixel_auroc(torch.ones(4), torch.zeros(4)))
+
+
+def test_attention_auroc_is_reported_in_eval_mode_only() -> None:
+    model = build_tiny("agn-t")
+    batch = make_batch()
+    _, train_metrics = model.loss(batch)
+    model.eval()
+    with torch.no_grad():
+        out = model(batch)
+        _, eval_metrics = model.loss_from_outputs(out, batch)
+    assert "attention_auroc" not in train_metrics
+    assert eval_metrics["attention_auroc"] == pixel_auroc(out["attention"], batch["support_mask"])

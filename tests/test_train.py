@@ -94,8 +94,20 @@ def test_tiny_agn_t_loss_falls_on_a_tiny_sim_dataset() -> None:
     data.set_epoch(0)
     after = evaluate_loss(model, fixed, device=device)
     assert after["loss"] < before["loss"] - 0.05
-    assert after["attention_mse"] < 0.5 * before["attention_mse"]
     assert after["bce"] < before["bce"] - 0.02
+
+
+def test_attention_map_learns_the_exploration_disk(tmp_path: Path) -> None:
+    """Under the fast recipe the attention map ranks the supports' disk pixels above the rest on
+    the fold's test episodes (its AUROC, recorded in the history). The saturated all-zero map
+    that the unnormalised network falls into scores about 0.45 here."""
+    ds = simulate("sim-vtgp", seed=0, scale=0.1)
+    cfg = tiny_cfg(
+        k=3, batch_size=16, epochs=3, max_steps_per_epoch=40, eval_every=3, augment=False
+    )
+    run = train(ds, splits_from_dict(make_splits(ds, n_folds=5, seed=0)), cfg, tmp_path / "r")
+    last = json.loads((run / "history.json").read_text())[-1]
+    assert last["step"] == 120 and last["test_attention_auroc"] >= 0.75, last
 
 
 def test_same_command_same_weights(tmp_path: Path) -> None:
@@ -147,7 +159,7 @@ def test_resume_with_other_options_is_refused(tmp_path: Path) -> None:
     ds = learnable_dataset()
     splits = two_fold(ds)
     train(ds, splits, tiny_cfg(epochs=1), tmp_path / "run")
-    with pytest.raises(VtError, match=r"lr=0.0005 \(now 0.001\)"):
+    with pytest.raises(VtError, match=r"lr=None \(now 0.001\)"):
         train(ds, splits, tiny_cfg(epochs=2, lr=1e-3, resume=True), tmp_path / "run")
     # A longer schedule is a valid continuation.
     train(ds, splits, tiny_cfg(epochs=2, resume=True), tmp_path / "run")
@@ -212,7 +224,7 @@ def test_bf16_channels_last_trains(tmp_path: Path) -> None:
     run = train(ds, splits, tiny_cfg(epochs=1, precision="bf16"), tmp_path / "bf16")
     meta = json.loads((run / "checkpoint.json").read_text())
     assert meta["precision"] == "bf16" and np.isfinite(meta["metrics"]["train_loss"])
-    assert all(t.dtype == torch.float32 for t in weights(run).values())
+    assert all(t.dtype == torch.float32 for t in weights(run).values() if t.is_floating_point())
 
 
 def test_agn_with_ft_tactile_is_recorded_as_agn_t(tmp_path: Path) -> None:

@@ -61,6 +61,21 @@ entry in :mod:`vtmodels.registry`):
   supervises is the one that gates what the fc layer sees. For the loss the 11 x 11 logits are
   bilinearly upsampled to 88 x 88 (``align_corners=False``) and passed through a sigmoid, so the
   MSE is over the paper's ``N`` pixels of the 88 x 88 exploration mask, unchanged.
+* **Normalisation, and why the attention map needs it.** The paper names no normalisation layer;
+  ``norm="none"`` is that reading, ``norm="batch"`` puts a BatchNorm2d after every convolution
+  but the map's last 1x1 (:func:`normalisation`), and the ``fast`` training recipe
+  (:data:`vtmodels.train.RECIPES`) sets it. Without it the attention map collapses within the
+  first hundred steps to the all-zero map (test attention MSE at ``k * 81 / 7744``, 0.0508 for
+  k = 5) and stays there: at initialisation the sigmoid is well above the masks' 1 % disk area
+  everywhere, so the first MSE steps push every logit down together; once saturated the MSE's
+  gradient ``2 (s - y) s (1 - s)`` is about ``2 s`` at a disk pixel and vanishes, and nothing
+  else reopens the gate ``G * sigmoid(a)`` (the BCE gains little from noisy support features).
+  The attention map's AUROC for the disk pixels on test episodes (``attention_auroc``, eval
+  mode) shows it: 0.42 for the tiny AGN-T after 120 steps without normalisation (0.46 at Adam
+  2e-3), 0.93 with batch norm (``tests/test_train.py``). A prior bias (``logit(0.01)``, as for
+  rare classes in RetinaNet) only delays the collapse, a weight ``lambda = 10`` does not stop
+  it; where the 11 x 11 logits are upsampled (before the sigmoid) is not the cause. With batch
+  normalisation the paper's MSE trains the map, so it stays the loss.
 * **Empty groups.** An episode may have no positive (or no negative) support. The group mean is
   ``sum_i l_i z_i / max(1, sum_i l_i)``: an empty group gives the zero vector, never 0/0.
 * **192 -> 64 channels before the USB.** The paper says the three maps are "concatenated and
@@ -97,6 +112,7 @@ from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 
 FEATURE_GRID = IMAGE_SIZE // 8  # 88 -> 44 -> 22 -> 11 after three 2x2 max poolings
 QUERY_PATHWAYS = ("spatial", "tiled")
+NORMS = ("none", "batch")
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
 UPSAMPLE_KERNELS = (5, 6)  # kernel + output_padding = 6 doubles the size at stride 2, padding 2
 
@@ -110,6 +126,7 @@ class AGNConfig:
     modality: str = "ft"  # touch input of the supports: none | ft | tactile | ft+tactile
     n_affordances: int = len(AFFORDANCES)  # length of the affordance one-hot
     query_pathway: str = "spatial"  # CQB fc: spatial (1x1 conv per cell) | tiled (paper, literal)
+    norm: str = "none"  # after each convolution: none (paper) | batch (BatchNorm2d)
     conv_channels: tuple[int, int] = (16, 32)  # first two 5x5 convs; the third has feature_dim
     feature_dim: int = 64  # the paper's 64: CNN output channels and every feature vector
     attention_reduction: int = 4  # squeeze-and-excitation bottleneck: feature_dim // reduction
@@ -121,6 +138,7 @@ class AGNConfig:
         if self.modality not in MODALITIES:
             raise VtError(f"modality {self.modality!r} is not one of {', '.join(MODALITIES)}")
         check_query_pathway(self.query_pathway)
+        normalisation(self.norm, 1)
         if self.channel_reduction not in CHANNEL_REDUCTIONS:
             raise VtError(
                 f"channel_reduction {self.channel_reduction!r} is not one of "
@@ -158,14 +176,20 @@ class ImageCNN(nn.Module):
     ties resolve to the same first maximum), so values and gradients are those of conv -> ReLU
     -> pool, with the ReLU and its backward on a quarter of the pixels (memory-bound work that
     dominates a bf16 step).
+
+    With ``norm="batch"`` a BatchNorm2d sits between the pooling and the ReLU (on the pooled
+    quarter of the pixels): conv -> pool -> BN -> ReLU.
     """
 
-    def __init__(self, conv_channels: tuple[int, int], feature_dim: int) -> None:
+    def __init__(
+        self, conv_channels: tuple[int, int], feature_dim: int, norm: str = "none"
+    ) -> None:
         super().__init__()
         c1, c2 = conv_channels
         layers: list[nn.Module] = []
         for c_in, c_out in ((3, c1), (c1, c2), (c2, feature_dim)):
-            layers += [nn.Conv2d(c_in, c_out, 5, stride=1, padding=2), nn.MaxPool2d(2), nn.ReLU()]
+            layers += [nn.Conv2d(c_in, c_out, 5, stride=1, padding=2), nn.MaxPool2d(2)]
+            layers += [*normalisation(norm, c_out), nn.ReLU()]
         self.layers = nn.Sequential(*layers)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
@@ -177,10 +201,17 @@ def dense(n_in: int, n_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(n_in, n_out), nn.ReLU())
 
 
-def dense_per_cell(n_in: int, n_out: int) -> nn.Sequential:
-    """:func:`dense` applied at every cell of a map: ``relu(conv1x1(x))``, (B, n_in, H, W) ->
-    (B, n_out, H, W)."""
-    return nn.Sequential(nn.Conv2d(n_in, n_out, 1), nn.ReLU())
+def normalisation(norm: str, channels: int) -> list[nn.Module]:
+    """The normalisation layer after a convolution: none (``[]``) or ``[BatchNorm2d]``."""
+    if norm not in NORMS:
+        raise VtError(f"norm {norm!r} is not one of {', '.join(NORMS)}")
+    return [nn.BatchNorm2d(channels)] if norm == "batch" else []
+
+
+def dense_per_cell(n_in: int, n_out: int, norm: str = "none") -> nn.Sequential:
+    """:func:`dense` applied at every cell of a map: ``relu(conv1x1(x))`` (a BatchNorm2d before
+    the ReLU with ``norm="batch"``), (B, n_in, H, W) -> (B, n_out, H, W)."""
+    return nn.Sequential(nn.Conv2d(n_in, n_out, 1), *normalisation(norm, n_out), nn.ReLU())
 
 
 def check_query_pathway(pathway: str) -> None:
@@ -240,19 +271,25 @@ class UpSamplingBlock(nn.Module):
     conv; the first two convs are 3x3 and halve the channels, the last is 1x1 to one channel.
 
     (B, C, 11, 11) -> (B, C/2, 22, 22) -> (B, C/4, 44, 44) -> (B, 1, 88, 88) logits (no sigmoid).
+    With ``norm="batch"`` every layer but the last 1x1 conv is followed by a BatchNorm2d before
+    its ReLU.
     """
 
-    def __init__(self, channels: int, kernel: int) -> None:
+    def __init__(self, channels: int, kernel: int, norm: str = "none") -> None:
         super().__init__()
         output_padding = 6 - kernel  # out = 2 * in - 6 + kernel + output_padding
 
         def up(c: int) -> list[nn.Module]:
-            return [nn.ConvTranspose2d(c, c, kernel, 2, 2, output_padding), nn.ReLU()]
+            convt = nn.ConvTranspose2d(c, c, kernel, 2, 2, output_padding)
+            return [convt, *normalisation(norm, c), nn.ReLU()]
+
+        def halve(c: int) -> list[nn.Module]:
+            return [nn.Conv2d(c, c // 2, 3, 1, 1), *normalisation(norm, c // 2), nn.ReLU()]
 
         c = channels
         self.layers = nn.Sequential(
-            *up(c), nn.Conv2d(c, c // 2, 3, 1, 1), nn.ReLU(),  # (B, C/2, 22, 22)
-            *up(c // 2), nn.Conv2d(c // 2, c // 4, 3, 1, 1), nn.ReLU(),  # (B, C/4, 44, 44)
+            *up(c), *halve(c),  # (B, C/2, 22, 22)
+            *up(c // 2), *halve(c // 2),  # (B, C/4, 44, 44)
             *up(c // 4), nn.Conv2d(c // 4, 1, 1, 1, 0),  # (B, 1, 88, 88)
         )  # fmt: skip
 
@@ -303,6 +340,23 @@ def point_bce(logits: torch.Tensor, batch: Batch) -> torch.Tensor:
     return F.binary_cross_entropy_with_logits(at_point, batch["label"].float())
 
 
+def pixel_auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
+    """AUROC of per-pixel ``scores`` for binary ``labels`` (same shape, any layout): the
+    Mann-Whitney statistic ``(R_pos - n_pos (n_pos + 1) / 2) / (n_pos n_neg)`` over ranks with
+    ties averaged, as ``sklearn.metrics.roc_auc_score``. NaN when one class is absent."""
+    s = scores.detach().reshape(-1).double()
+    y = labels.detach().reshape(-1) > 0.5
+    n_pos = int(y.sum())
+    n_neg = y.numel() - n_pos
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    _, inverse, counts = torch.unique(s, sorted=True, return_inverse=True, return_counts=True)
+    last = counts.cumsum(0).double()  # 1-based rank of each distinct value's last copy
+    mid_rank = last - (counts.double() - 1) / 2  # the average rank of its copies
+    rank_sum = float(mid_rank[inverse][y].sum())
+    return (rank_sum - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg)
+
+
 def init_parameters(module: nn.Module, generator: torch.Generator) -> None:
     """He initialisation for ReLU networks, drawn from ``generator``: every conv and linear weight
     uniform in ``+-sqrt(6 / fan_in)`` (``kaiming_uniform_``, ``nonlinearity="relu"``), biases 0.
@@ -331,23 +385,22 @@ class AGN(nn.Module):
         d = config.feature_dim
         cells = d * FEATURE_GRID * FEATURE_GRID
         # Current Query Block
-        self.query_cnn = ImageCNN(config.conv_channels, d)
+        norm = config.norm
+        self.query_cnn = ImageCNN(config.conv_channels, d, norm)
         self.query_fc = query_fc(config.query_pathway, d)
         self.affordance_mlp = dense(config.n_affordances, d)
-        self.query_merge = dense_per_cell(2 * d, d)
+        self.query_merge = dense_per_cell(2 * d, d, norm)
         # Previous Explorations Block
-        self.support_cnn = ImageCNN(config.conv_channels, d)
+        self.support_cnn = ImageCNN(config.conv_channels, d, norm)
         self.attention = ChannelAttention(d, config.attention_reduction)
         self.support_fc = nn.Linear(cells, d)
         self.touch_mlp = dense(config.touch_dim, d) if config.touch_dim else None
         self.support_merge = dense(2 * d if self.touch_mlp else d, d)
         # Up-Sampling Block
         self.reduce = (
-            nn.Sequential(nn.Conv2d(3 * d, d, 1), nn.ReLU())
-            if config.channel_reduction == "conv1x1"
-            else None
+            dense_per_cell(3 * d, d, norm) if config.channel_reduction == "conv1x1" else None
         )
-        self.usb = UpSamplingBlock(d, config.upsample_kernel)
+        self.usb = UpSamplingBlock(d, config.upsample_kernel, norm)
         init_parameters(self, generator or torch.Generator().manual_seed(0))
 
     @property
@@ -403,12 +456,13 @@ class AGN(nn.Module):
     def loss_from_outputs(
         self, out: dict[str, torch.Tensor], batch: Batch
     ) -> tuple[torch.Tensor, dict[str, float]]:
+        """The loss and its terms; in eval mode also ``attention_auroc``, the AUROC of the
+        attention map's pixels for the exploration mask (:func:`pixel_auroc`, over the batch)."""
         bce = point_bce(out["logit"], batch)
         mask = batch["support_mask"].float()  # (B, K, 88, 88)
         attention_mse = ((out["attention"] - mask) ** 2).mean(dim=(2, 3)).sum(1).mean()
         loss = bce + self.config.attention_weight * attention_mse
-        return loss, {
-            "loss": loss.item(),
-            "bce": bce.item(),
-            "attention_mse": attention_mse.item(),
-        }
+        metrics = {"loss": loss.item(), "bce": bce.item(), "attention_mse": attention_mse.item()}
+        if not self.training:  # evaluation: does the attention map find the exploration disk?
+            metrics["attention_auroc"] = pixel_auroc(out["attention"], mask)
+        return loss, metrics

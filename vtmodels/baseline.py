@@ -42,8 +42,10 @@ from vtmodels.agn import (
     UpSamplingBlock,
     check_query_pathway,
     dense,
+    dense_per_cell,
     group_means,
     init_parameters,
+    normalisation,
     point_bce,
     query_fc,
     tile,
@@ -57,6 +59,7 @@ class BaselineConfig:
     affordance: str = "grasp"  # the one affordance this model is trained and scored on
     modality: str = "ft"  # Veres et al.: vision + wrist F/T
     query_pathway: str = "spatial"  # as AGNConfig.query_pathway: spatial | tiled
+    norm: str = "none"  # as AGNConfig.norm: none | batch
     conv_channels: tuple[int, int] = (16, 32)
     feature_dim: int = 64
     upsample_kernel: int = 6
@@ -67,6 +70,7 @@ class BaselineConfig:
         if self.modality not in MODALITIES:
             raise VtError(f"modality {self.modality!r} is not one of {', '.join(MODALITIES)}")
         check_query_pathway(self.query_pathway)
+        normalisation(self.norm, 1)
         if self.upsample_kernel not in UPSAMPLE_KERNELS:
             raise VtError(f"upsample_kernel {self.upsample_kernel} must be 5 or 6")
         if self.feature_dim % 4:
@@ -89,14 +93,14 @@ class Baseline(nn.Module):
         self.config = config
         d = config.feature_dim
         cells = d * FEATURE_GRID * FEATURE_GRID
-        self.query_cnn = ImageCNN(config.conv_channels, d)
+        self.query_cnn = ImageCNN(config.conv_channels, d, config.norm)
         self.query_fc = query_fc(config.query_pathway, d)
-        self.support_cnn = ImageCNN(config.conv_channels, d)
+        self.support_cnn = ImageCNN(config.conv_channels, d, config.norm)
         self.support_fc = nn.Linear(cells, d)
         self.touch_mlp = dense(config.touch_dim, d) if config.touch_dim else None
         self.support_merge = dense(2 * d if self.touch_mlp else d, d)
-        self.reduce = nn.Sequential(nn.Conv2d(3 * d, d, 1), nn.ReLU())
-        self.usb = UpSamplingBlock(d, config.upsample_kernel)
+        self.reduce = dense_per_cell(3 * d, d, config.norm)
+        self.usb = UpSamplingBlock(d, config.upsample_kernel, config.norm)
         init_parameters(self, generator or torch.Generator().manual_seed(0))
 
     @property

@@ -3,7 +3,13 @@
 * :func:`train_one_epoch` and :func:`evaluate_loss` are the loop; :func:`train` runs a whole fold
   (episodes, touch statistics, Adam, checkpoints, curve) and :func:`train_from_files` is the same
   from file paths (what ``vt train`` calls).
-* Optimiser: Adam, lr 5e-4, weight decay 2e-4 (L2, ``torch.optim.Adam``), paper section III-A.
+* Optimiser and recipe: Adam with L2 weight decay (``torch.optim.Adam``). A **training recipe**
+  (:data:`RECIPES`) names the learning rate, weight decay, schedule and the model fields that go
+  with them: ``paper`` is section III-A literally (lr 5e-4, weight decay 2e-4, constant, no
+  normalisation), ``fast`` is what the CPU budgets and ``vt train`` use by default, chosen by
+  measured time to quality (``bench/learn.py``; the figures are in :data:`RECIPES`). The recipe's
+  name and values are recorded in every checkpoint (``checkpoint.json``: ``recipe``), and so in
+  every results file that scores it.
 * Deterministic: every random draw is a function of ``seed`` and the epoch number: weights are
   initialised from ``torch.Generator().manual_seed(seed)``, supports and flips from
   ``(seed, epoch)`` (:meth:`vtdata.episodes.EpisodeDataset.set_epoch`), the episode order from
@@ -90,6 +96,73 @@ TRAINER_FILE = "trainer"  # trainer.json
 # TrainConfig fields that do not change the weights a run produces: a run may be resumed with
 # other values of these (a longer schedule, another device or worker count).
 RESUMABLE_CHANGES = ("epochs", "max_steps", "device", "num_workers", "eval_every", "resume")
+SCHEDULES = ("constant", "warmup")
+
+
+@dataclass(frozen=True)
+class TrainingRecipe:
+    """How a model is optimised: Adam's learning rate and L2 weight decay, the schedule, and the
+    model config fields the recipe sets (e.g. ``norm="batch"``).
+
+    Schedules (``step`` counts optimiser steps from 0): ``constant``, ``lr``; ``warmup``,
+    ``lr * min(1, (step + 1) / warmup_steps)``, a linear ramp then constant. Neither depends on
+    the planned length of the run, so a resumed run with a longer schedule is the same run.
+    """
+
+    name: str
+    lr: float
+    weight_decay: float
+    schedule: str = "constant"
+    warmup_steps: int = 0
+    model_overrides: tuple[tuple[str, Any], ...] = ()  # (field, value) of the model config
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.schedule not in SCHEDULES:
+            raise VtError(f"schedule {self.schedule!r} is not one of {', '.join(SCHEDULES)}")
+        if self.lr <= 0 or self.weight_decay < 0 or self.warmup_steps < 0:
+            raise VtError(f"recipe {self.name!r}: lr > 0, weight_decay >= 0, warmup_steps >= 0")
+
+    def lr_at(self, step: int) -> float:
+        """The learning rate of optimiser step ``step`` (0-based)."""
+        if self.schedule == "warmup" and self.warmup_steps:
+            return self.lr * min(1.0, (step + 1) / self.warmup_steps)
+        return self.lr
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["model_overrides"] = {k: v for k, v in self.model_overrides}
+        return d
+
+
+RECIPES: dict[str, TrainingRecipe] = {
+    "paper": TrainingRecipe(
+        "paper",
+        lr=5e-4,
+        weight_decay=2e-4,
+        description="section III-A literally: Adam lr 5e-4, weight decay 2e-4, constant; no"
+        " normalisation layers",
+    ),
+    "fast": TrainingRecipe(
+        "fast",
+        lr=2e-3,
+        weight_decay=2e-4,
+        schedule="warmup",
+        warmup_steps=50,
+        model_overrides=(("norm", "batch"),),
+        description="batch normalisation after every convolution, Adam lr 2e-3 after a 50-step"
+        " linear warm-up, weight decay 2e-4 (bench/learn.py)",
+    ),
+}
+DEFAULT_RECIPE = "fast"
+
+
+def training_recipe(name: str) -> TrainingRecipe:
+    """The recipe called ``name``; an unknown name raises VtError listing the known ones."""
+    try:
+        return RECIPES[name]
+    except KeyError:
+        raise VtError(f"unknown recipe {name!r}; known recipes: {', '.join(RECIPES)}") from None
 
 
 @dataclass(frozen=True)
@@ -106,8 +179,9 @@ class TrainConfig:
     max_steps: int | None = None  # stop after this many optimiser steps in all (None: no cap)
     max_steps_per_epoch: int | None = None  # at most this many batches per epoch (None: all)
     batch_size: int = 32  # episodes per step and process
-    lr: float = 5e-4
-    weight_decay: float = 2e-4
+    recipe: str = DEFAULT_RECIPE  # training recipe (RECIPES): optimiser, schedule, model fields
+    lr: float | None = None  # None: the recipe's
+    weight_decay: float | None = None  # None: the recipe's
     seed: int = 0
     augment: bool = True  # horizontal and vertical flips (paper III-A)
     device: str = "cpu"  # cpu | cuda
@@ -138,6 +212,15 @@ class TrainConfig:
         for a in self.affordances or ():
             if a not in AFFORDANCES:
                 raise VtError(f"affordance {a!r} is not one of {', '.join(AFFORDANCES)}")
+        training_recipe(self.recipe)
+
+    @property
+    def training_recipe(self) -> TrainingRecipe:
+        """The recipe with this run's ``lr`` / ``weight_decay`` where they are given."""
+        r = training_recipe(self.recipe)
+        lr = r.lr if self.lr is None else self.lr
+        weight_decay = r.weight_decay if self.weight_decay is None else self.weight_decay
+        return dataclasses.replace(r, lr=lr, weight_decay=weight_decay)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -214,6 +297,8 @@ def train_one_epoch(
     stop: int | None = None,
     sums: MetricSums | None = None,
     on_step: Callable[[dict[str, float]], None] | None = None,
+    lr_at: Callable[[int], float] | None = None,
+    first_step: int = 0,
 ) -> MetricSums:
     """Optimise on batches ``start .. stop - 1`` of ``loader`` (all by default); returns the
     running metric sums (added to ``sums`` when given).
@@ -221,6 +306,8 @@ def train_one_epoch(
     One step: ``loss = model.loss_from_outputs(trainee(batch), batch)``, backward, optimiser
     step. ``trainee`` is the module called for the forward pass (a DistributedDataParallel
     wrapper of ``model``, so that gradients are averaged across processes), else ``model``.
+    ``lr_at(step)`` sets every group's learning rate before each step, ``step`` counting from
+    ``first_step`` (the run's optimiser steps before this call).
     """
     trainee = trainee if trainee is not None else model
     sums = sums if sums is not None else MetricSums()
@@ -231,6 +318,10 @@ def train_one_epoch(
             break
         if i < start:
             continue
+        if lr_at is not None:
+            lr = lr_at(first_step + i - start)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
         batch = to_device(batch, device, channels_last)
         with autocast(device, precision):
             out = trainee(batch)
@@ -357,7 +448,13 @@ def _distributed(device: str) -> tuple[int, int, torch.device, bool]:
 def resolve_model(
     cfg: TrainConfig, seed: int | None = None
 ) -> tuple[str, ModelConfig, AffordanceModel]:
-    """(canonical name, config, freshly initialised model) for ``cfg``."""
+    """(canonical name, config, freshly initialised model) for ``cfg``.
+
+    The config is the registered one (at its tiny size with ``cfg.tiny``), then the recipe's
+    model fields, then ``cfg``'s own (modality, affordance, ``model_overrides``), which win. The
+    name is the registry name of the config without the recipe's fields: ``agn`` with
+    ``modality="ft+tactile"`` is ``agn-t`` under any recipe.
+    """
     cls, config = model_entry(cfg.model)
     config = config.tiny() if cfg.tiny else config
     overrides = dict(cfg.model_overrides)
@@ -370,10 +467,18 @@ def resolve_model(
                 f"{', '.join(cfg.affordances)}: pass one --affordance"
             )
         overrides["affordance"] = cfg.affordances[0]
-    config = replace_config(config, overrides)
-    name = canonical_name(cfg.model, config)
+    name = canonical_name(cfg.model, replace_config(config, overrides))
+    recipe_fields = dict(cfg.training_recipe.model_overrides)
+    config = replace_config(config, {**recipe_fields, **overrides})
     generator = torch.Generator().manual_seed(cfg.seed if seed is None else seed)
     return name, config, cls(config, generator=generator)  # type: ignore[arg-type]
+
+
+def make_optimizer(model: torch.nn.Module, recipe: TrainingRecipe) -> torch.optim.Adam:
+    """Adam over every parameter with the recipe's learning rate (at step 0) and L2 decay."""
+    return torch.optim.Adam(
+        model.parameters(), lr=recipe.lr_at(0), weight_decay=recipe.weight_decay
+    )
 
 
 def _affordances(model: AffordanceModel, cfg: TrainConfig, ds: Dataset) -> list[str]:
@@ -504,7 +609,8 @@ def _train(
     # Channels-last for every precision: what AMX / tensor-core kernels want, and on this CPU
     # 1.4x faster than NCHW at fp32 too (bench/train.py). It changes no value, only the layout.
     model = model.to(device).to(memory_format=torch.channels_last)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    recipe = cfg.training_recipe
+    optimizer = make_optimizer(model, recipe)
     identity = _identity(cfg, splits, world)
     state = _start_or_resume(out, cfg, identity, model, optimizer, device)
     trainee: torch.nn.Module = model
@@ -529,6 +635,7 @@ def _train(
         "epochs": cfg.epochs,
         "max_steps_per_epoch": cfg.max_steps_per_epoch,
         "precision": cfg.precision,
+        "recipe": recipe.to_dict(),
         "device": device.type,
         "world_size": world,
         "train": cfg.to_dict(),
@@ -573,6 +680,8 @@ def _train(
             stop=stop,
             sums=sums,
             on_step=on_step,
+            lr_at=recipe.lr_at,
+            first_step=state.global_step,
         )
         state.train_s += time.perf_counter() - t0
         complete = stop >= min(n_batches, cfg.max_steps_per_epoch or n_batches)
@@ -595,6 +704,7 @@ def _train(
             record.update({f"train_{k}": v for k, v in sums.all_reduced().means().items()})
             state.step_in_epoch = stop
             state.partial = {"sums": sums.sums, "count": sums.count}
+        _share_buffers(model, world)
         digests = _rank_digests(model, world)
         if writer:
             _write_checkpoint(
@@ -682,6 +792,15 @@ def _start_or_resume(
     s = trainer["state"]
     log.info("resuming %s at epoch %d, step %d", out, s["epoch"], s["global_step"])
     return TrainerState(**s)
+
+
+def _share_buffers(model: torch.nn.Module, world: int) -> None:
+    """Rank 0's buffers (batch-norm running statistics) on every rank. DistributedDataParallel
+    broadcasts them before each forward pass, but the last pass updates each rank's own from its
+    own batch; the checkpoint keeps rank 0's, as the next forward pass would."""
+    if world > 1:
+        for buffer in model.buffers():
+            dist.broadcast(buffer.data, src=0)
 
 
 def _rank_digests(model: torch.nn.Module, world: int) -> list[str]:
