@@ -63,7 +63,16 @@ COLUMNS = (
     "eval_s",
     "timestamp_utc",
 )
-EXTRA_COLUMNS = ("n_folds_split", "budget", "precision", "n_episodes", "reference")
+# ci_low / ci_high: the 95 % Wilson interval of a success rate (policy rows; empty for AUROC).
+EXTRA_COLUMNS = (
+    "n_folds_split",
+    "budget",
+    "precision",
+    "n_episodes",
+    "ci_low",
+    "ci_high",
+    "reference",
+)
 
 SOURCE_VT = "vt"
 SOURCE_PAPER = "paper"
@@ -71,7 +80,16 @@ PAPER = (
     "Liang, Fang et al., Visuo-Tactile Manipulation Planning Using Reinforcement Learning"
     " with Affordance Representation, section IV-B"
 )
-MODEL_ORDER = ("baseline", "agn", "agn-t", "agn-tactile", "agn-vision")
+MODEL_ORDER = (
+    "baseline",
+    "agn",
+    "agn-t",
+    "agn-tactile",
+    "agn-vision",
+    "chance",
+    "centroid",
+    "oracle",
+)
 SETTING_ORDER = ("seen", "unseen")
 
 # Paper Tables I-III (and one figure quoted in the text of IV-B): (dataset, model, setting,
