@@ -3,7 +3,7 @@
     .venv/bin/python bench/learn.py [--profiles sim-ycbusr,sim-vtgp] [--scale 1.0]
         [--models baseline,agn,agn-t] [--settings seen,unseen] [--fold 0] [--recipe fast]
         [--steps 450] [--eval-every 150] [--precision bf16] [--threads 1] [--png learn.png]
-        [--lr X] [--warmup N] [--set field=value ...] [--json curve.json]
+        [--lr X] [--warmup N] [--set field=value ...] [--json curve.json] [--train-auroc]
 
 For each simulated dataset (built in memory from its profile, seed 0), setting and model, it
 trains on fold 0's training part (the 5-fold split of seed 0; fresh supports and flips every
@@ -137,6 +137,13 @@ def run_curve(
     test_set = EpisodeDataset(
         ds, test_index, k=K, modality=config.modality, stats=stats, episodes=episodes
     )
+    train_check = None
+    if args.train_auroc:  # fixed episodes of the training part, its first 1000 (no flips)
+        fixed = make_eval_episodes(ds, train_index, k=K, affordances=affordances, seed=1)
+        fixed = dataclasses.replace(fixed, episodes=fixed.episodes[:1000])
+        train_check = EpisodeDataset(
+            ds, train_index, k=K, modality=config.modality, stats=stats, episodes=fixed
+        )
     model = model.to(memory_format=torch.channels_last)
     optimizer = make_optimizer(model, recipe)
     device = torch.device("cpu")
@@ -181,6 +188,8 @@ def run_curve(
                 model, episode_loader(test_set, 32, False, 0), args.precision
             ),
         }
+        if train_check is not None:
+            point["train_per_affordance"] = test_auroc(model, train_check, args.precision)
         points.append(point)
         print(format_point(point), flush=True)
     return points
@@ -189,6 +198,12 @@ def run_curve(
 def format_point(p: dict[str, Any]) -> str:
     per = "  ".join(f"{a} {v:.3f}" for a, v in p["per_affordance"].items())
     att = "" if np.isnan(p["attention_auroc"]) else f"  attention {p['attention_auroc']:.3f}"
+    if "train_per_affordance" in p:
+        att += (
+            "  train ("
+            + "  ".join(f"{a} {v:.3f}" for a, v in p["train_per_affordance"].items())
+            + ")"
+        )
     return (
         f"{p['dataset']:10s} {p['setting']:6s} {p['model']:14s} step {p['step']:5d}"
         f"  cpu {p['cpu_s']:7.1f} s  {p['s_per_step']:.3f} s/step  auroc {p['auroc']:.3f}"
@@ -266,6 +281,7 @@ def main() -> None:
     p.add_argument("--precision", default="bf16")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--train-auroc", action="store_true", help="also score 1000 training episodes")
     p.add_argument("--png", type=Path, default=Path("learn.png"))
     p.add_argument("--json", type=Path, default=None, help="also write the curve points here")
     args = p.parse_args()

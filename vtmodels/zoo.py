@@ -13,6 +13,9 @@ One source of truth for each part:
   without a registry entry is never listed; :func:`unlisted_models` names registered models that
   lack a recipe (a test keeps it empty);
 * **descriptions** of the affordance models are :data:`vtmodels.registry.DESCRIPTIONS`;
+* **training recipes** of the affordance models are :data:`vtmodels.train.RECIPES`: each entry
+  names the one ``vt train`` uses by default (``training_recipe``) and says in its ``train``
+  line what it is and how to get the paper's;
 * **the paper's figures** are :func:`vtmodels.leaderboard.reported_rows` (AUROC, Tables I-III)
   and the Table IV success rates of :mod:`vtmodels.policy_eval`, matched on the recipe's names
   in those rows (:func:`board_names`: ``dqn-agn-t`` is the paper's AGN-T+RL, ``agn-t+rl``);
@@ -45,6 +48,7 @@ from vtmodels.location import MODEL_NAME as LOCATION_MODEL
 from vtmodels.location import LocationConfig
 from vtmodels.registry import DESCRIPTIONS, MODELS, config_to_dict
 from vtmodels.results import VtResultsError, find_results, load_result
+from vtmodels.train import DEFAULT_RECIPE, RECIPES
 
 PAPER = (
     'Liang, Fang, Acar, Toh, Sun, Xu, Wu: "Visuo-Tactile Manipulation Planning Using '
@@ -93,6 +97,10 @@ class RecipeNotes:
 
 
 _TRAIN_AGN = "vt train {name} DATA.h5 --fold F --setting seen|unseen -o RUN/"
+_RECIPE_NOTE = (
+    f" (training recipe {DEFAULT_RECIPE}: {RECIPES[DEFAULT_RECIPE].description}; --recipe paper:"
+    f" {RECIPES['paper'].description})"
+)
 _TRAIN_DQN = "vt transitions DATA.h5 --state {state}{model} -o T.h5 && vt train dqn T.h5 -o RUN/"
 
 # Keyed by recipe name; every registered model needs an entry (see unlisted_models).
@@ -202,6 +210,7 @@ class Recipe:
     reference: str
     train: str
     config: dict[str, Any]
+    training_recipe: str = ""  # vtmodels.train.RECIPES name vt train uses ("" for other kinds)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -213,6 +222,7 @@ class Recipe:
             "reference": self.reference,
             "train": self.train,
             "config": self.config,
+            "training_recipe": self.training_recipe,
         }
 
 
@@ -246,6 +256,7 @@ def recipes() -> dict[str, Recipe]:
         notes = NOTES.get(name)
         if notes is None:
             continue
+        affordance = kind == KIND_AFFORDANCE
         out[name] = Recipe(
             name=name,
             kind=kind,
@@ -253,8 +264,9 @@ def recipes() -> dict[str, Recipe]:
             paper_name=notes.paper_name,
             section=notes.section,
             reference=notes.reference,
-            train=notes.train,
+            train=notes.train + (_RECIPE_NOTE if affordance else ""),
             config=config,
+            training_recipe=DEFAULT_RECIPE if affordance else "",
         )
     return out
 
