@@ -19,17 +19,17 @@ excluded), so the figure does not depend on what else runs on a shared machine; 
 that time per step over the last interval (it shows a slow start, if any). ``--recipe``,
 ``--lr``, ``--warmup`` and ``--set`` (model config fields, e.g. ``--set norm=none``) choose
 what is measured; every figure for a recipe choice in :data:`vtmodels.train.RECIPES` comes from
-this script. At the end the reference scorers (chance, centroid, oracle) are printed beside the
-models' last AUROC when :mod:`vtmodels.reference` exists, and the curves are drawn into
-``--png`` (one panel per dataset and setting, mean AUROC against CPU-seconds, the reference
-rows as dashed lines).
+this script. After each dataset and setting the reference scorers of :mod:`vtmodels.reference`
+(chance, centroid, oracle) are printed on the same episodes, and the curves are drawn into
+``--png`` (one panel per dataset and setting, mean AUROC over the model's affordances against
+CPU-seconds, the baseline's being grasp alone; the references' mean over every affordance as
+dashed lines).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib
 import itertools
 import json
 import time
@@ -44,6 +44,7 @@ from vtdata.schema import AFFORDANCES
 from vtdata.sim import simulate
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
+from vtmodels import reference
 from vtmodels.agn import pixel_auroc
 from vtmodels.metrics import auroc
 from vtmodels.predict import predict_scores
@@ -121,7 +122,7 @@ def run_curve(
     if args.warmup is not None:
         recipe = dataclasses.replace(recipe, warmup_steps=args.warmup)
     name, config, model = resolve_model(cfg)
-    affordances = list(model.affordances or ds.affordances)
+    affordances = list(model.affordances or args.affordances or ds.affordances)
     stats = TouchStats.fit(ds, train_index, config.modality)
     train_set = EpisodeDataset(
         ds,
@@ -212,12 +213,8 @@ def format_point(p: dict[str, Any]) -> str:
 
 
 def reference_rows(ds: Dataset, profile: str, setting: str, fold: int) -> list[dict[str, Any]]:
-    """The reference scorers' test AUROC on the same episodes as the models (all affordances),
-    where :mod:`vtmodels.reference` is installed; else nothing."""
-    try:
-        reference: Any = importlib.import_module("vtmodels.reference")
-    except ImportError:
-        return []
+    """The reference scorers' (:mod:`vtmodels.reference`) test AUROC per affordance on the same
+    episodes as the models."""
     splits = splits_from_dict(make_splits(ds, n_folds=5, seed=FOLD_SEED))
     test_index = splits.sample_index(ds, setting, fold, "test")
     episodes = make_eval_episodes(ds, test_index, k=K, seed=0).episodes
@@ -253,7 +250,14 @@ def plot(points: list[dict[str, Any]], refs: list[dict[str, Any]], path: Path) -
             if (r["dataset"], r["setting"]) == (dataset, setting):
                 value = float(np.nanmean(list(r["per_affordance"].values())))
                 ax.axhline(value, linestyle="--", linewidth=1, color="grey")
-                ax.annotate(r["model"], (0, value), fontsize=7, color="grey")
+                ax.annotate(
+                    r["model"],
+                    (0.01, value),
+                    xycoords=("axes fraction", "data"),
+                    fontsize=7,
+                    color="grey",
+                    va="bottom",
+                )
         ax.set_title(f"{dataset} {setting}, fold 0")
         ax.set_xlabel("training CPU-seconds")
         ax.set_ylabel("test AUROC (mean over affordances)")
@@ -281,6 +285,7 @@ def main() -> None:
     p.add_argument("--precision", default="bf16")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--affordance", action="append", dest="affordances", help="train on these only")
     p.add_argument("--train-auroc", action="store_true", help="also score 1000 training episodes")
     p.add_argument("--png", type=Path, default=Path("learn.png"))
     p.add_argument("--json", type=Path, default=None, help="also write the curve points here")

@@ -72,7 +72,9 @@ entry in :mod:`vtmodels.registry`):
   else reopens the gate ``G * sigmoid(a)`` (the BCE gains little from noisy support features).
   The attention map's AUROC for the disk pixels on test episodes (``attention_auroc``, eval
   mode) shows it: 0.42 for the tiny AGN-T after 120 steps without normalisation (0.46 at Adam
-  2e-3), 0.93 with batch norm (``tests/test_train.py``). A prior bias (``logit(0.01)``, as for
+  2e-3), 0.93 with batch norm (``tests/test_train.py``); for the full-size AGN on sim-ycbusr
+  after 450 steps (``bench/learn.py``) 0.05 without normalisation (0.08 at Adam 2e-3) and 0.999
+  with it, and 0.999 for AGN-T on sim-vtgp. A prior bias (``logit(0.01)``, as for
   rare classes in RetinaNet) only delays the collapse, a weight ``lambda = 10`` does not stop
   it; where the 11 x 11 logits are upsampled (before the sigmoid) is not the cause. With batch
   normalisation the paper's MSE trains the map, so it stays the loss.

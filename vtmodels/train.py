@@ -135,6 +135,25 @@ class TrainingRecipe:
         return d
 
 
+# Time to quality on sim-ycbusr (full scale, seed 0), seen, fold 0, AGN, batch 32, k = 5, bf16,
+# one thread, one seed each: test AUROC after 150 / 300 / 450 steps, and the training
+# CPU-seconds of 450 steps (bench/learn.py --profiles sim-ycbusr --models agn --settings seen
+# --eval-every 150 --steps 450 or 300, with the flags shown; on these episodes the centroid
+# reference scores 0.802, the oracle 0.999):
+#
+#   paper (no norm, Adam 5e-4)            --recipe paper            0.463 / 0.611 / 0.668  146 s
+#   no norm, Adam 2e-3                    --recipe paper --lr 2e-3  0.487 / 0.537
+#   batch norm, Adam 5e-4, no warm-up     --recipe fast --lr 5e-4 --warmup 0  0.605 / 0.710
+#   batch norm, Adam 2e-3, no warm-up     --recipe fast --warmup 0  0.593 / 0.785
+#   fast: batch norm, Adam 2e-3, 50 warm  --recipe fast             0.690 / 0.811 / 0.838  174 s
+#
+# Without normalisation the attention map saturates to zero (its disk AUROC 0.05-0.08, see
+# vtmodels.agn) and a larger rate does not help; batch norm is what makes both the map and the
+# attention train. It costs about 18 % per bf16 step here (0.38 against 0.32 s), with no slow
+# start (0.40 s per step over the first 150 steps, 0.38 over the next 300). The widths are the
+# paper's (not varied). On sim-vtgp (seen, fold 0) the fast recipe takes AGN-T's grasp to 0.794
+# after 600 steps (centroid 0.706) while its pushes stay near chance, and the baseline's grasp
+# to 0.888 after 300.
 RECIPES: dict[str, TrainingRecipe] = {
     "paper": TrainingRecipe(
         "paper",
