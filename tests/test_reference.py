@@ -134,3 +134,11 @@ def test_vt_score_runs_a_reference(
     )
     assert got["metrics"] == want["metrics"]
     assert got["episodes_sha256"] == want["episodes_sha256"]
+
+
+def test_vt_score_knows_the_reference_names() -> None:
+    from vtcli.score import REFERENCE_NAMES
+
+    from vtmodels.reference import REFERENCES
+
+    assert REFERENCE_NAMES == REFERENCES
