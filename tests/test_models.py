@@ -8,6 +8,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import torch
+from sklearn.metrics import roc_auc_score
 
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES, MASK_RADIUS_PX
@@ -16,6 +17,7 @@ from vtmodels.agn import (
     AGN,
     AGNConfig,
     group_means,
+    pixel_auroc,
     reduce_channels_by_interpolation,
     value_at_points,
 )
@@ -158,7 +160,10 @@ def test_masks_in_the_batch_factory_are_the_papers_disks() -> None:
 def test_full_size_models_have_the_papers_shapes() -> None:
     model = build_model("agn-t")
     assert isinstance(model, AGN)
-    assert model.query_fc.in_features == 64 * 11 * 11 and model.query_fc.out_features == 64
+    fc = model.query_fc  # the fc per cell: a 1x1 convolution 64 -> 64
+    assert isinstance(fc, torch.nn.Conv2d) and fc.weight.shape == (64, 64, 1, 1)
+    tiled = build_model("agn-t-tiled").query_fc  # the literal fc over the flattened map
+    assert isinstance(tiled, torch.nn.Linear) and tiled.weight.shape == (64, 64 * 11 * 11)
     assert model.touch_mlp is not None and model.touch_mlp[0].in_features == 54
     assert model.affordance_mlp[0].in_features == len(AFFORDANCES)
     convt = [m for m in model.usb.modules() if isinstance(m, torch.nn.ConvTranspose2d)]
@@ -235,3 +240,37 @@ def test_cnn_pools_before_relu_exactly_like_relu_before_pool() -> None:
 
     assert torch.equal(cnn(x), paper_order(x))
     assert all(torch.equal(a, b) for a, b in zip(grads(cnn(x)), grads(paper_order(x)), strict=True))
+
+
+@pytest.mark.parametrize("name", ["baseline", "agn", "agn-t"])
+def test_tiled_maps_repeat_with_the_upsampling_stride_and_spatial_maps_do_not(name: str) -> None:
+    """With a tiled query every USB input cell is the same vector, so away from the borders the
+    map repeats every 8 px exactly; the spatial query map breaks that on any input."""
+    for model_name, periodic in ((name, False), (f"{name}-tiled", True)):
+        model = build_tiny(model_name)
+        with torch.no_grad():
+            m = model(make_batch(b=2, seed=5, touch_dim=model.config.touch_dim))["logit"][:, 0]
+        inner, shifted = m[:, 24:56, 24:56], m[:, 32:64, 32:64]
+        assert torch.equal(inner, shifted) is periodic, model_name
+
+
+def test_pixel_auroc_is_sklearns_with_ties() -> None:
+    rng = np.random.default_rng(3)
+    labels = rng.random((2, 3, 88, 88)) < 0.02
+    scores = np.round(rng.random(labels.shape) + 0.3 * labels, 2)  # rounded: many ties
+    got = pixel_auroc(torch.from_numpy(scores).float(), torch.from_numpy(labels).float())
+    want = roc_auc_score(labels.ravel(), np.float32(scores).ravel())
+    assert got == pytest.approx(want, abs=1e-12)
+    assert math.isnan(pixel_auroc(torch.ones(4), torch.zeros(4)))
+
+
+def test_attention_auroc_is_reported_in_eval_mode_only() -> None:
+    model = build_tiny("agn-t")
+    batch = make_batch()
+    _, train_metrics = model.loss(batch)
+    model.eval()
+    with torch.no_grad():
+        out = model(batch)
+        _, eval_metrics = model.loss_from_outputs(out, batch)
+    assert "attention_auroc" not in train_metrics
+    assert eval_metrics["attention_auroc"] == pixel_auroc(out["attention"], batch["support_mask"])

@@ -7,9 +7,9 @@ its touch vector. Output: an affordance map ``M``, the probability of success at
 
 Blocks, as the paper names them (shapes for the default config, ``B`` episodes, ``K`` supports)::
 
-    CQB  query image (B,3,88,88) --CNN--> (B,64,11,11) --fc--> (B,64) ┐
-         affordance one-hot (B,4) --MLP--> (B,64) ──────────────────┴ concat, merge --> (B,64)
-         tiled --> (B,64,11,11)
+    CQB  query image (B,3,88,88) --CNN--> (B,64,11,11) --fc as 1x1 conv--> (B,64,11,11) ┐
+         affordance one-hot (B,4) --MLP--> (B,64), tiled --> (B,64,11,11) ─────────────┴ concat,
+         merge (1x1 conv) --> (B,64,11,11)
     PEB  support images (B·K,3,88,88) --CNN--> (B·K,64,11,11) --channel attention--> (B·K,64,11,11)
          --fc--> (B·K,64) ┐   (attention map (B·K,88,88) is trained against the exploration mask)
          touch (B·K,D) --MLP--> (B·K,64) ┴ concat, merge --> (B,K,64)
@@ -31,13 +31,28 @@ loss" means.
 Choices where the paper is silent or ambiguous (each alternative that is cheap is a registry
 entry in :mod:`vtmodels.registry`):
 
+* **The query pathway is spatial.** Read literally, the CQB's fc turns the query's 64 x 11 x 11
+  map into one vector that is then "repeated 11 x 11 times", and the PEB's two vectors are tiled
+  too: every cell of the USB's input is then the same vector, the USB is translation-equivariant,
+  so away from the borders the map repeats with the ConvTranspose stride (8 px) and cannot put
+  its maximum where the object is. The paper calls its network "akin to a semantic segmentation
+  network" (FCN, Mask R-CNN), and those predict each pixel from spatial features; FCN (Long et
+  al. 2015) reads a fully connected layer as a convolution. Our default applies the CQB's fc as
+  a 1x1 convolution (the same 64 -> 64 weights at every cell, ``query_pathway="spatial"``), tiles
+  the affordance vector over the grid and merges the two with a 1x1 convolution (the "merge"
+  applied per cell); only the query is spatial, the support vectors stay tiled as the paper
+  says. The literal reading is ``query_pathway="tiled"`` (fc over the flattened map, then tiled;
+  registry entries ``agn-tiled``, ``agn-t-tiled``, ``baseline-tiled``), so the difference is
+  measured (``tests/test_localisation.py`` fits a synthetic localisation task with one and not
+  with the other).
 * **Hidden CNN widths.** Only the CNN's output (64 x 11 x 11) is given. We use 16 and 32 channels
   for the first two 5x5 convolutions, doubling up to the stated 64, each followed by ReLU and 2x2
   max pooling (88 -> 44 -> 22 -> 11). The query and support CNNs have the same configuration and
   separate weights ("the configurations ... are the same"; sharing is not stated).
 * **MLPs and merges.** "A hidden layer that converts the dimension to 64": ``Linear + ReLU``. Each
-  "concatenated and merged" is ``Linear(2 * 64, 64) + ReLU``; with ``modality="none"`` the support
-  merge takes the 64-d vision vector alone.
+  "concatenated and merged" is ``Linear(2 * 64, 64) + ReLU`` (for the query, its per-cell form, a
+  1x1 convolution); with ``modality="none"`` the support merge takes the 64-d vision vector
+  alone.
 * **Channel attention module and its attention map.** The paper calls it a channel attention
   module yet trains its "attention map" against a spatial region, so it must yield a spatial
   map. We use squeeze-and-excitation channel weights ``w = sigmoid(W2 relu(W1 avgpool(F)))``
@@ -46,6 +61,23 @@ entry in :mod:`vtmodels.registry`):
   supervises is the one that gates what the fc layer sees. For the loss the 11 x 11 logits are
   bilinearly upsampled to 88 x 88 (``align_corners=False``) and passed through a sigmoid, so the
   MSE is over the paper's ``N`` pixels of the 88 x 88 exploration mask, unchanged.
+* **Normalisation, and why the attention map needs it.** The paper names no normalisation layer;
+  ``norm="none"`` is that reading, ``norm="batch"`` puts a BatchNorm2d after every convolution
+  but the map's last 1x1 (:func:`normalisation`), and the ``fast`` training recipe
+  (:data:`vtmodels.train.RECIPES`) sets it. Without it the attention map collapses within the
+  first hundred steps to the all-zero map (test attention MSE at ``k * 81 / 7744``, 0.0508 for
+  k = 5) and stays there: at initialisation the sigmoid is well above the masks' 1 % disk area
+  everywhere, so the first MSE steps push every logit down together; once saturated the MSE's
+  gradient ``2 (s - y) s (1 - s)`` is about ``2 s`` at a disk pixel and vanishes, and nothing
+  else reopens the gate ``G * sigmoid(a)`` (the BCE gains little from noisy support features).
+  The attention map's AUROC for the disk pixels on test episodes (``attention_auroc``, eval
+  mode) shows it: 0.42 for the tiny AGN-T after 120 steps without normalisation (0.46 at Adam
+  2e-3), 0.93 with batch norm (``tests/test_train.py``); for the full-size AGN on sim-ycbusr
+  after 450 steps (``bench/learn.py``) 0.05 without normalisation (0.08 at Adam 2e-3) and 0.999
+  with it, and 0.999 for AGN-T on sim-vtgp. A prior bias (``logit(0.01)``, as for
+  rare classes in RetinaNet) only delays the collapse, a weight ``lambda = 10`` does not stop
+  it; where the 11 x 11 logits are upsampled (before the sigmoid) is not the cause. With batch
+  normalisation the paper's MSE trains the map, so it stays the loss.
 * **Empty groups.** An episode may have no positive (or no negative) support. The group mean is
   ``sum_i l_i z_i / max(1, sum_i l_i)``: an empty group gives the zero vector, never 0/0.
 * **192 -> 64 channels before the USB.** The paper says the three maps are "concatenated and
@@ -81,6 +113,8 @@ from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 
 FEATURE_GRID = IMAGE_SIZE // 8  # 88 -> 44 -> 22 -> 11 after three 2x2 max poolings
+QUERY_PATHWAYS = ("spatial", "tiled")
+NORMS = ("none", "batch")
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
 UPSAMPLE_KERNELS = (5, 6)  # kernel + output_padding = 6 doubles the size at stride 2, padding 2
 
@@ -93,6 +127,8 @@ class AGNConfig:
 
     modality: str = "ft"  # touch input of the supports: none | ft | tactile | ft+tactile
     n_affordances: int = len(AFFORDANCES)  # length of the affordance one-hot
+    query_pathway: str = "spatial"  # CQB fc: spatial (1x1 conv per cell) | tiled (paper, literal)
+    norm: str = "none"  # after each convolution: none (paper) | batch (BatchNorm2d)
     conv_channels: tuple[int, int] = (16, 32)  # first two 5x5 convs; the third has feature_dim
     feature_dim: int = 64  # the paper's 64: CNN output channels and every feature vector
     attention_reduction: int = 4  # squeeze-and-excitation bottleneck: feature_dim // reduction
@@ -103,6 +139,8 @@ class AGNConfig:
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
             raise VtError(f"modality {self.modality!r} is not one of {', '.join(MODALITIES)}")
+        check_query_pathway(self.query_pathway)
+        normalisation(self.norm, 1)
         if self.channel_reduction not in CHANNEL_REDUCTIONS:
             raise VtError(
                 f"channel_reduction {self.channel_reduction!r} is not one of "
@@ -140,14 +178,20 @@ class ImageCNN(nn.Module):
     ties resolve to the same first maximum), so values and gradients are those of conv -> ReLU
     -> pool, with the ReLU and its backward on a quarter of the pixels (memory-bound work that
     dominates a bf16 step).
+
+    With ``norm="batch"`` a BatchNorm2d sits between the pooling and the ReLU (on the pooled
+    quarter of the pixels): conv -> pool -> BN -> ReLU.
     """
 
-    def __init__(self, conv_channels: tuple[int, int], feature_dim: int) -> None:
+    def __init__(
+        self, conv_channels: tuple[int, int], feature_dim: int, norm: str = "none"
+    ) -> None:
         super().__init__()
         c1, c2 = conv_channels
         layers: list[nn.Module] = []
         for c_in, c_out in ((3, c1), (c1, c2), (c2, feature_dim)):
-            layers += [nn.Conv2d(c_in, c_out, 5, stride=1, padding=2), nn.MaxPool2d(2), nn.ReLU()]
+            layers += [nn.Conv2d(c_in, c_out, 5, stride=1, padding=2), nn.MaxPool2d(2)]
+            layers += [*normalisation(norm, c_out), nn.ReLU()]
         self.layers = nn.Sequential(*layers)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
@@ -157,6 +201,47 @@ class ImageCNN(nn.Module):
 def dense(n_in: int, n_out: int) -> nn.Sequential:
     """One hidden layer: ``relu(W x + b)``."""
     return nn.Sequential(nn.Linear(n_in, n_out), nn.ReLU())
+
+
+def normalisation(norm: str, channels: int) -> list[nn.Module]:
+    """The normalisation layer after a convolution: none (``[]``) or ``[BatchNorm2d]``."""
+    if norm not in NORMS:
+        raise VtError(f"norm {norm!r} is not one of {', '.join(NORMS)}")
+    return [nn.BatchNorm2d(channels)] if norm == "batch" else []
+
+
+def dense_per_cell(n_in: int, n_out: int, norm: str = "none") -> nn.Sequential:
+    """:func:`dense` applied at every cell of a map: ``relu(conv1x1(x))`` (a BatchNorm2d before
+    the ReLU with ``norm="batch"``), (B, n_in, H, W) -> (B, n_out, H, W)."""
+    return nn.Sequential(nn.Conv2d(n_in, n_out, 1), *normalisation(norm, n_out), nn.ReLU())
+
+
+def check_query_pathway(pathway: str) -> None:
+    if pathway not in QUERY_PATHWAYS:
+        raise VtError(f"query_pathway {pathway!r} is not one of {', '.join(QUERY_PATHWAYS)}")
+
+
+class TiledQueryFC(nn.Linear):
+    """The CQB's fc read literally: one vector from the whole map, tiled back over the grid.
+
+    (B, C, 11, 11) --flatten--> (B, C·121) --Linear--> (B, C) --tile--> (B, C, 11, 11), every
+    cell the same vector.
+    """
+
+    def __init__(self, channels: int) -> None:
+        super().__init__(channels * FEATURE_GRID * FEATURE_GRID, channels)
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        return tile(super().forward(features.flatten(1)), features.shape[-1])
+
+
+def query_fc(pathway: str, channels: int) -> nn.Module:
+    """The CQB's fc for ``pathway``: ``spatial``, a 1x1 convolution (the fc's per-cell form,
+    (B, C, 11, 11) -> (B, C, 11, 11)); ``tiled``, :class:`TiledQueryFC`."""
+    check_query_pathway(pathway)
+    if pathway == "spatial":
+        return nn.Conv2d(channels, channels, 1)
+    return TiledQueryFC(channels)
 
 
 class ChannelAttention(nn.Module):
@@ -188,19 +273,25 @@ class UpSamplingBlock(nn.Module):
     conv; the first two convs are 3x3 and halve the channels, the last is 1x1 to one channel.
 
     (B, C, 11, 11) -> (B, C/2, 22, 22) -> (B, C/4, 44, 44) -> (B, 1, 88, 88) logits (no sigmoid).
+    With ``norm="batch"`` every layer but the last 1x1 conv is followed by a BatchNorm2d before
+    its ReLU.
     """
 
-    def __init__(self, channels: int, kernel: int) -> None:
+    def __init__(self, channels: int, kernel: int, norm: str = "none") -> None:
         super().__init__()
         output_padding = 6 - kernel  # out = 2 * in - 6 + kernel + output_padding
 
         def up(c: int) -> list[nn.Module]:
-            return [nn.ConvTranspose2d(c, c, kernel, 2, 2, output_padding), nn.ReLU()]
+            convt = nn.ConvTranspose2d(c, c, kernel, 2, 2, output_padding)
+            return [convt, *normalisation(norm, c), nn.ReLU()]
+
+        def halve(c: int) -> list[nn.Module]:
+            return [nn.Conv2d(c, c // 2, 3, 1, 1), *normalisation(norm, c // 2), nn.ReLU()]
 
         c = channels
         self.layers = nn.Sequential(
-            *up(c), nn.Conv2d(c, c // 2, 3, 1, 1), nn.ReLU(),  # (B, C/2, 22, 22)
-            *up(c // 2), nn.Conv2d(c // 2, c // 4, 3, 1, 1), nn.ReLU(),  # (B, C/4, 44, 44)
+            *up(c), *halve(c),  # (B, C/2, 22, 22)
+            *up(c // 2), *halve(c // 2),  # (B, C/4, 44, 44)
             *up(c // 4), nn.Conv2d(c // 4, 1, 1, 1, 0),  # (B, 1, 88, 88)
         )  # fmt: skip
 
@@ -251,6 +342,23 @@ def point_bce(logits: torch.Tensor, batch: Batch) -> torch.Tensor:
     return F.binary_cross_entropy_with_logits(at_point, batch["label"].float())
 
 
+def pixel_auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
+    """AUROC of per-pixel ``scores`` for binary ``labels`` (same shape, any layout): the
+    Mann-Whitney statistic ``(R_pos - n_pos (n_pos + 1) / 2) / (n_pos n_neg)`` over ranks with
+    ties averaged, as ``sklearn.metrics.roc_auc_score``. NaN when one class is absent."""
+    s = scores.detach().reshape(-1).double()
+    y = labels.detach().reshape(-1) > 0.5
+    n_pos = int(y.sum())
+    n_neg = y.numel() - n_pos
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    _, inverse, counts = torch.unique(s, sorted=True, return_inverse=True, return_counts=True)
+    last = counts.cumsum(0).double()  # 1-based rank of each distinct value's last copy
+    mid_rank = last - (counts.double() - 1) / 2  # the average rank of its copies
+    rank_sum = float(mid_rank[inverse][y].sum())
+    return (rank_sum - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg)
+
+
 def init_parameters(module: nn.Module, generator: torch.Generator) -> None:
     """He initialisation for ReLU networks, drawn from ``generator``: every conv and linear weight
     uniform in ``+-sqrt(6 / fan_in)`` (``kaiming_uniform_``, ``nonlinearity="relu"``), biases 0.
@@ -279,23 +387,22 @@ class AGN(nn.Module):
         d = config.feature_dim
         cells = d * FEATURE_GRID * FEATURE_GRID
         # Current Query Block
-        self.query_cnn = ImageCNN(config.conv_channels, d)
-        self.query_fc = nn.Linear(cells, d)
+        norm = config.norm
+        self.query_cnn = ImageCNN(config.conv_channels, d, norm)
+        self.query_fc = query_fc(config.query_pathway, d)
         self.affordance_mlp = dense(config.n_affordances, d)
-        self.query_merge = dense(2 * d, d)
+        self.query_merge = dense_per_cell(2 * d, d, norm)
         # Previous Explorations Block
-        self.support_cnn = ImageCNN(config.conv_channels, d)
+        self.support_cnn = ImageCNN(config.conv_channels, d, norm)
         self.attention = ChannelAttention(d, config.attention_reduction)
         self.support_fc = nn.Linear(cells, d)
         self.touch_mlp = dense(config.touch_dim, d) if config.touch_dim else None
         self.support_merge = dense(2 * d if self.touch_mlp else d, d)
         # Up-Sampling Block
         self.reduce = (
-            nn.Sequential(nn.Conv2d(3 * d, d, 1), nn.ReLU())
-            if config.channel_reduction == "conv1x1"
-            else None
+            dense_per_cell(3 * d, d, norm) if config.channel_reduction == "conv1x1" else None
         )
-        self.usb = UpSamplingBlock(d, config.upsample_kernel)
+        self.usb = UpSamplingBlock(d, config.upsample_kernel, norm)
         init_parameters(self, generator or torch.Generator().manual_seed(0))
 
     @property
@@ -309,10 +416,10 @@ class AGN(nn.Module):
         support = batch["support_image"]  # (B, K, 3, 88, 88)
         b, k = support.shape[:2]
 
-        # CQB: query image and affordance type -> one vector, tiled.
-        query = self.query_fc(self.query_cnn(batch["query_image"]).flatten(1))  # (B, 64)
-        affordance = self.affordance_mlp(batch["affordance"])  # (B, 64)
-        query = self.query_merge(torch.cat([query, affordance], 1))  # (B, 64)
+        # CQB: query image and affordance type -> a map (spatial, or one vector tiled).
+        query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, 11, 11)
+        affordance = tile(self.affordance_mlp(batch["affordance"]))  # (B, 64, 11, 11)
+        query = self.query_merge(torch.cat([query, affordance], 1))  # (B, 64, 11, 11)
 
         # PEB: each support through CNN, attention, fc; fused with its touch vector.
         features = self.support_cnn(support.flatten(0, 1))  # (B·K, 64, 11, 11)
@@ -324,8 +431,8 @@ class AGN(nn.Module):
         supports = self.support_merge(vision).reshape(b, k, -1)  # (B, K, 64)
         positive, negative = group_means(supports, batch["support_label"])  # 2 x (B, 64)
 
-        # USB: three tiled maps -> 64 channels -> 1 x 88 x 88.
-        fused = torch.cat([tile(query), tile(positive), tile(negative)], 1)  # (B, 192, 11, 11)
+        # USB: the query map and the two tiled support vectors -> 64 channels -> 1 x 88 x 88.
+        fused = torch.cat([query, tile(positive), tile(negative)], 1)  # (B, 192, 11, 11)
         if self.reduce is not None:
             fused = self.reduce(fused)  # (B, 64, 11, 11)
         else:
@@ -351,12 +458,13 @@ class AGN(nn.Module):
     def loss_from_outputs(
         self, out: dict[str, torch.Tensor], batch: Batch
     ) -> tuple[torch.Tensor, dict[str, float]]:
+        """The loss and its terms; in eval mode also ``attention_auroc``, the AUROC of the
+        attention map's pixels for the exploration mask (:func:`pixel_auroc`, over the batch)."""
         bce = point_bce(out["logit"], batch)
         mask = batch["support_mask"].float()  # (B, K, 88, 88)
         attention_mse = ((out["attention"] - mask) ** 2).mean(dim=(2, 3)).sum(1).mean()
         loss = bce + self.config.attention_weight * attention_mse
-        return loss, {
-            "loss": loss.item(),
-            "bce": bce.item(),
-            "attention_mse": attention_mse.item(),
-        }
+        metrics = {"loss": loss.item(), "bce": bce.item(), "attention_mse": attention_mse.item()}
+        if not self.training:  # evaluation: does the attention map find the exploration disk?
+            metrics["attention_auroc"] = pixel_auroc(out["attention"], mask)
+        return loss, metrics
