@@ -86,6 +86,17 @@ def eval_command(
         "--max-steps-per-epoch",
         help="Cap on optimiser steps per epoch (overrides the budget; 0: no cap).",
     ),
+    max_steps: int = typer.Option(
+        None,
+        "--max-steps",
+        help="Cap on optimiser steps per fold in all (overrides the budget; 0: no cap).",
+    ),
+    recipe: str = typer.Option(
+        None,
+        "--recipe",
+        help="Training recipe: fast (batch norm, Adam 2e-3 after a warm-up) or paper (Adam 5e-4,"
+        " no normalisation); default: the budget's.",
+    ),
     splits: Path = typer.Option(
         None, "--splits", help="Use this split file (default: RESULTS/splits.json, made if absent)."
     ),
@@ -128,6 +139,8 @@ def eval_command(
         budget=budget,
         epochs=epochs,
         max_steps_per_epoch=max_steps_per_epoch,
+        max_steps=max_steps,
+        recipe=recipe,
         precision=precision,
         device=device,
         seed=seed,

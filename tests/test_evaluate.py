@@ -27,6 +27,7 @@ from vtmodels.evaluate import (
     BUDGETS,
     EvalConfig,
     FoldTask,
+    _train_config,
     emit_jobs,
     episode_seed,
     evaluate,
@@ -106,6 +107,16 @@ def test_budgets_resolve_and_are_recorded() -> None:
     assert c.max_steps_per_epoch == BUDGETS["cpu"].max_steps_per_epoch
     uncapped = EvalConfig(budget="quick", max_steps_per_epoch=0).resolved()
     assert uncapped.max_steps_per_epoch is None and uncapped.budget == "custom"
+    # the cpu budget: 800 steps in all with the fast recipe; the paper budget: the paper's recipe
+    cpu = EvalConfig(budget="cpu").resolved()
+    assert (cpu.budget, cpu.max_steps, cpu.recipe) == ("cpu", 800, "fast")
+    assert EvalConfig(budget="paper").resolved().recipe == "paper"
+    longer = EvalConfig(budget="cpu", max_steps=1500).resolved()
+    assert (longer.budget, longer.max_steps, longer.epochs) == ("custom", 1500, 1000)
+    other = EvalConfig(budget="cpu", recipe="paper").resolved()
+    assert (other.budget, other.recipe) == ("custom", "paper")
+    train = _train_config(cpu, "agn", "seen", 0)
+    assert (train.max_steps, train.recipe) == (800, "fast")
     assert EvalConfig(ks=(4, 5)).train_k == 5
 
 
@@ -208,8 +219,8 @@ def test_vt_eval_end_to_end_resume_and_determinism(
     out = tmp_path / "results"
     args = [
         "eval", "--folds", "5", str(data_file), "--models", "baseline,agn-t",
-        "--settings", "seen,unseen", "--k", str(K), "--epochs", "1", "--max-steps-per-epoch",
-        "2", "--batch-size", "4", "--tiny", "-o", str(out),
+        "--settings", "seen,unseen", "--k", str(K), "--budget", "custom", "--epochs", "1",
+        "--max-steps-per-epoch", "2", "--batch-size", "4", "--tiny", "-o", str(out),
     ]  # fmt: skip
     code, stdout, err = _vt(capsys, monkeypatch, *args)
     assert code == 0, err

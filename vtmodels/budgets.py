@@ -12,13 +12,16 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class Budget:
     """A named training budget: ``epochs`` over the fold's training episodes, at most
-    ``max_steps_per_epoch`` optimiser steps (batch 32) per epoch (None: the whole epoch)."""
+    ``max_steps_per_epoch`` optimiser steps (batch 32) per epoch and ``max_steps`` in all (None:
+    no cap), trained with ``recipe`` (:data:`vtmodels.train.RECIPES`: ``fast`` or ``paper``)."""
 
     name: str
     epochs: int
     max_steps_per_epoch: int | None
     description: str
     curve_every: int = 0  # test loss on the training curve every N epochs (0: never)
+    max_steps: int | None = None
+    recipe: str = "fast"
 
 
 BUDGETS: dict[str, Budget] = {
@@ -26,22 +29,24 @@ BUDGETS: dict[str, Budget] = {
         "quick",
         epochs=1,
         max_steps_per_epoch=3,
-        description="smoke test: 1 epoch of 3 steps; the quickstart's (30 folds in ~80 s here)",
+        description="smoke test: 1 epoch of 3 steps (fast recipe); shows the chain working",
     ),
     "cpu": Budget(
         "cpu",
-        epochs=2,
-        max_steps_per_epoch=5,
-        description="2 epochs of 5 steps (320 queries) per fold: 30 folds of sim-vtgp at scale"
-        " 0.1 in ~8 min on 2 cores with --precision bf16; barely trained",
+        epochs=1000,
+        max_steps_per_epoch=None,
+        max_steps=800,
+        description="800 optimiser steps per fold with the fast recipe (batch norm, Adam 2e-3"
+        " after a warm-up): about 0.4 s per bf16 step on one core, so about 5 min per fold",
     ),
     "paper": Budget(
         "paper",
         epochs=1000,
         max_steps_per_epoch=None,
-        description="the paper's protocol (section III-A): 1000 full epochs; days per fold on a"
-        " CPU, needs a GPU",
+        description="the paper's protocol (section III-A): 1000 full epochs with its recipe (Adam"
+        " 5e-4, no normalisation); days per fold on a CPU, needs a GPU",
         curve_every=10,
+        recipe="paper",
     ),
 }
 CUSTOM_BUDGET = "custom"

@@ -30,21 +30,19 @@ made with the same data, split, episodes and budget (a finished fold is never re
 interrupted training resumes from its last checkpoint. A results file made with another budget is
 an error, not silently mixed in.
 
-**Budgets** (:data:`BUDGETS`): the paper trains 1000 epochs (section III-A). ``quick`` and ``cpu``
-cap the optimiser steps per epoch (batch 32). The budget name, epochs and cap are recorded in
-every results file. Measured on the development machine (2 shared cores of a Xeon with AMX, other
-jobs running, load 2.5-4; ``--precision bf16``; wall clock; ``bench/eval.py`` prints the same):
+**Budgets** (:data:`vtmodels.budgets.BUDGETS`): the paper trains 1000 epochs with Adam 5e-4
+(section III-A). Each budget names its epochs, its step caps and its training recipe
+(:data:`vtmodels.train.RECIPES`); all of them are recorded in every results file (``budget``,
+``epochs``, ``max_steps_per_epoch``, ``max_steps``, ``recipe``):
 
-* ``quick``, 1 epoch x 3 steps: ``vt quickstart`` (sim-vtgp at scale 0.05, baseline + AGN +
-  AGN-T, seen + unseen, 5 folds, k = 5: 30 folds) in 80 s, about 2.5 s per fold.
-* ``cpu``, 2 epochs x 5 steps (320 training queries per fold): sim-vtgp at scale 0.1, the same
-  30 folds, in 8 min 15 s (11-18 s of training and 0.4-2.3 s of scoring per fold; 18-31
-  training queries/s); sim-ycbusr at scale 0.2, baseline + AGN, k = 4 and 5, 20 folds, in 4 min.
-  320 queries are a third of one epoch of sim-vtgp at scale 0.1 (970 training episodes per
-  fold; sim-ycbusr at 0.2: 460): the maps are barely trained.
-* ``paper``, 1000 full epochs: on full-size sim-vtgp one epoch is about 300 steps (9700 training
-  episodes), so about 300 000 steps per fold; at the ~1.4 s per bf16 step measured here that is
-  about 5 days per fold and months for the 30 folds: a GPU budget.
+* ``quick``, 1 epoch x 3 steps, fast recipe: shows the chain working (``vt quickstart``).
+* ``cpu``, 800 optimiser steps per fold, fast recipe (batch norm, Adam 2e-3 after a 50-step
+  warm-up). On the development machine a bf16 step of AGN at batch 32, k = 5 takes about 0.4 s
+  on one core (``bench/learn.py``), so a fold trains in about 5 min and the 50 folds of
+  baseline + AGN + AGN-T on sim-vtgp and baseline + AGN on sim-ycbusr, both settings, take about
+  2.2 h with ``--jobs 2``: an estimate from the step time, not a measured run.
+* ``paper``, 1000 full epochs with the paper's recipe: on full-size sim-vtgp one epoch is about
+  300 steps, so about 300 000 steps per fold: days per fold on a CPU, a GPU budget.
 
 **Parallel folds** (``jobs = N``): tasks run in N spawned processes, each with
 ``torch.set_num_threads(max(1, cores // N))``. Results are deterministic for a given ``jobs``
@@ -120,8 +118,9 @@ LEADERBOARD_FILE = "leaderboard.csv"
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """What ``vt eval`` runs. ``epochs`` / ``max_steps_per_epoch`` left None take the budget's;
-    setting either makes the recorded budget ``custom``."""
+    """What ``vt eval`` runs. ``epochs`` / ``max_steps_per_epoch`` / ``max_steps`` / ``recipe``
+    left None take the budget's; setting any to another value makes the recorded budget
+    ``custom``."""
 
     models: tuple[str, ...] = ("baseline", "agn", "agn-t")
     settings: tuple[str, ...] = SETTINGS
@@ -130,6 +129,8 @@ class EvalConfig:
     budget: str = "cpu"
     epochs: int | None = None
     max_steps_per_epoch: int | None = None
+    max_steps: int | None = None
+    recipe: str | None = None
     precision: str = "fp32"
     device: str = "cpu"
     seed: int = 0  # training seed (weights, episode draws, flips)
@@ -169,19 +170,31 @@ class EvalConfig:
         """Epochs and step cap filled in from the budget (a cap of 0 means none); the budget
         becomes ``custom`` when they differ from the named budget's."""
         steps = None if self.max_steps_per_epoch == 0 else self.max_steps_per_epoch
+        total = None if self.max_steps == 0 else self.max_steps
         if self.budget == CUSTOM_BUDGET:
             if self.epochs is None:
                 raise VtError("a custom budget needs --epochs")
-            return replace(self, max_steps_per_epoch=steps)
+            return replace(
+                self, max_steps_per_epoch=steps, max_steps=total, recipe=self.recipe or "fast"
+            )
         b = BUDGETS[self.budget]
         epochs = b.epochs if self.epochs is None else self.epochs
         steps = b.max_steps_per_epoch if self.max_steps_per_epoch is None else steps
-        custom = (epochs, steps) != (b.epochs, b.max_steps_per_epoch)
+        total = b.max_steps if self.max_steps is None else total
+        recipe = b.recipe if self.recipe is None else self.recipe
+        custom = (epochs, steps, total, recipe) != (
+            b.epochs,
+            b.max_steps_per_epoch,
+            b.max_steps,
+            b.recipe,
+        )
         return replace(
             self,
             budget=CUSTOM_BUDGET if custom else b.name,
             epochs=epochs,
             max_steps_per_epoch=steps,
+            max_steps=total,
+            recipe=recipe,
         )
 
     @property
@@ -368,6 +381,8 @@ def score_run(
         "budget": str(info.pop("budget", CUSTOM_BUDGET)),
         "epochs": int(train.get("epochs", meta.get("epochs", 0))),
         "max_steps_per_epoch": train.get("max_steps_per_epoch"),
+        "max_steps": train.get("max_steps"),
+        "recipe": str((meta.get("recipe") or {}).get("name", train.get("recipe", "paper"))),
         "epochs_trained": int(meta.get("epoch", 0)),
         "steps": int(meta.get("step", 0)),
         "train_k": int(meta.get("k", max(ks))),
@@ -401,6 +416,8 @@ def _train_config(cfg: EvalConfig, model: str, setting: str, fold: int) -> Train
         k=cfg.train_k,
         epochs=int(cfg.epochs or 1),
         max_steps_per_epoch=cfg.max_steps_per_epoch,
+        max_steps=cfg.max_steps,
+        recipe=cfg.recipe or "fast",
         batch_size=cfg.batch_size,
         seed=cfg.seed,
         device=cfg.device,
@@ -425,6 +442,8 @@ def _budget_matches(result: dict[str, Any], cfg: EvalConfig) -> list[str]:
         "budget": cfg.budget,
         "epochs": cfg.epochs,
         "max_steps_per_epoch": cfg.max_steps_per_epoch,
+        "max_steps": cfg.max_steps,
+        "recipe": cfg.recipe,
         "train_k": cfg.train_k,
         "seed": cfg.seed,
         "precision": cfg.precision,
@@ -779,7 +798,11 @@ def _train_command(task: FoldTask, data: str, splits: str) -> list[str]:
     ]
     if cfg.max_steps_per_epoch is not None:
         argv += ["--max-steps-per-epoch", str(cfg.max_steps_per_epoch)]
+    if cfg.max_steps is not None:
+        argv += ["--max-steps", str(cfg.max_steps)]
     argv += [
+        "--recipe",
+        cfg.recipe or "fast",
         "--batch-size",
         str(cfg.batch_size),
         "--seed",
