@@ -12,13 +12,14 @@ from .options import parse_ints
 
 # vtmodels.reference.REFERENCES, spelt here so that `vt score --help` imports no torch
 REFERENCE_NAMES = ("chance", "centroid", "oracle")
+_REFERENCE_HELP = ", ".join(REFERENCE_NAMES)
 
 
 def score(
     run: Path = typer.Argument(
         ...,
         help="Training run folder (model.safetensors + checkpoint.json), or a reference scorer:"
-        " chance, centroid, or oracle (simulated data only).",
+        f" {_REFERENCE_HELP} (oracle: simulated data only).",
     ),
     data: Path = typer.Argument(..., help="The dataset file the run was trained on (.h5)."),
     splits: Path = typer.Option(..., "--splits", help="The split file the run was trained with."),
@@ -45,21 +46,8 @@ def score(
     ),
 ) -> None:
     """Score a run: AUROC per affordance and k from the map value at each query's point."""
-    from vtmodels.evaluate import score_reference_to_file, score_to_file
+    from vtmodels.evaluate import score_to_file
 
-    if str(run) in REFERENCE_NAMES and not run.exists():
-        path = score_reference_to_file(
-            str(run),
-            data,
-            splits,
-            fold=fold,
-            setting=setting,
-            ks=parse_ints(k, "--k"),
-            out_dir=output,
-            episode_seed=episode_seed,
-        )
-        Console(stderr=True).print(f"-> {path}")
-        return
     path = score_to_file(
         run,
         data,

@@ -898,9 +898,19 @@ def score_to_file(
     precision: str | None = None,
 ) -> Path:
     """:func:`score_run` on files, writing ``out_dir/<model>_<setting>_fold<F>.result.json``.
-    Budget keys not given come from the run's checkpoint."""
+    Budget keys not given come from the run's checkpoint. ``run_dir`` may also name a reference
+    scorer (:data:`vtmodels.reference.REFERENCES`, when no such folder exists): it is scored on
+    the same fixed episodes and written like a model's results."""
     ds = load_dataset(data_path)
     splits = load_splits(splits_path, ds, dataset_sha256=file_sha256(data_path))
+    if str(run_dir) in REFERENCES and not Path(run_dir).exists():
+        out = Path(out_dir)
+        lists = {
+            int(k): eval_episodes(ds, splits, setting, fold, int(k), seed=episode_seed, out_dir=out)
+            for k in ks
+        }
+        result = score_reference(str(run_dir), ds, splits, fold, setting, lists)
+        return write_result(result, out / result_file_name(result["model"], setting, fold))
     info: dict[str, Any] = {} if budget is None else {"budget": budget}
     result = score_run(
         run_dir,
@@ -917,30 +927,6 @@ def score_to_file(
         run_info=info,
     )
     return write_result(result, Path(out_dir) / result_file_name(result["model"], setting, fold))
-
-
-def score_reference_to_file(
-    name: str,
-    data_path: str | os.PathLike[str],
-    splits_path: str | os.PathLike[str],
-    *,
-    fold: int,
-    setting: str,
-    ks: Sequence[int],
-    out_dir: str | os.PathLike[str],
-    episode_seed: int = 0,
-) -> Path:
-    """A reference row (:mod:`vtmodels.reference`) on the fold's fixed episodes, written as
-    ``out_dir/<name>_<setting>_fold<F>.result.json`` like a model's."""
-    ds = load_dataset(data_path)
-    splits = load_splits(splits_path, ds, dataset_sha256=file_sha256(data_path))
-    out = Path(out_dir)
-    lists = {
-        int(k): eval_episodes(ds, splits, setting, fold, int(k), seed=episode_seed, out_dir=out)
-        for k in ks
-    }
-    result = score_reference(name, ds, splits, fold, setting, lists)
-    return write_result(result, out / result_file_name(name, setting, fold))
 
 
 def fastest_precision(device: str = "cpu") -> str:
