@@ -4,8 +4,7 @@ Prints the wall time (fastest and median of N runs, fresh process each) of ``vt 
 ``vt --version``, ``vt COMMAND --help`` for every command and a few sub-commands, and
 ``vt info FILE`` on a small simulated dataset, each beside ``python -c pass`` (the interpreter's
 own start-up) and ``python -c "import torch"`` measured in the same run. The target is 0.5 s for
-``vt --help``, ``vt COMMAND --help`` and ``vt info FILE``; the commands whose help names the
-models' registry or budgets (train, eval, quickstart) import torch and are listed for comparison.
+``vt --help``, ``vt COMMAND --help`` and ``vt info FILE``.
 
 Machines here are shared and noisy: compare the ratios, not the absolute figures.
 """
@@ -61,7 +60,12 @@ def main() -> None:
             (f"vt info FILE ({data.stat().st_size // 1024} KiB)", [*vt, "info", str(data)]),
         ]
         cases += [(f"vt {c.name} --help", [*vt, c.name, "--help"]) for c in COMMANDS]
-        for sub in (("convert", "ycbusr"), ("convert", "mcap"), ("train", "dqn")):
+        for sub in (
+            ("convert", "ycbusr"),
+            ("convert", "mcap"),
+            ("train", "agn-t"),
+            ("train", "dqn"),
+        ):
             cases.append((f"vt {' '.join(sub)} --help", [*vt, *sub, "--help"]))
         timed = _time([cmd for _, cmd in cases], args.repeat)
         rows = [(label, t) for (label, _), t in zip(cases, timed, strict=True)]

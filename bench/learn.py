@@ -18,7 +18,7 @@ of an episode is the map at the query's point, as ``vt eval``). One line per eva
 excluded), so the figure does not depend on what else runs on a shared machine; ``s/step`` is
 that time per step over the last interval (it shows a slow start, if any). ``--recipe``,
 ``--lr``, ``--warmup`` and ``--set`` (model config fields, e.g. ``--set norm=none``) choose
-what is measured; every figure for a recipe choice in :data:`vtmodels.train.RECIPES` comes from
+what is measured; every figure for a recipe choice in :data:`vtmodels.recipes.RECIPES` comes from
 this script. After each dataset and setting the reference scorers of :mod:`vtmodels.reference`
 (chance, centroid, oracle) are printed on the same episodes, and the curves are drawn into
 ``--png`` (one panel per dataset and setting, mean AUROC over the model's affordances against

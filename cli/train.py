@@ -1,6 +1,7 @@
 """``vt train MODEL DATA.h5 ...``: train an affordance model (AGN, AGN-T, baseline) on one fold.
 
-One sub-command per registered model (:data:`vtmodels.registry.MODELS`): ``vt train agn``,
+One sub-command per registered model (:data:`vtmodels.catalogue.MODALITIES`, the names of
+:data:`vtmodels.registry.MODELS`): ``vt train agn``,
 ``vt train agn-t``, ``vt train baseline``, ... ``vt train agn --modality ft+tactile`` is AGN-T and
 is recorded as ``agn-t``.
 """
@@ -23,12 +24,12 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from vtmodels.registry import DESCRIPTIONS, MODELS
-from vtmodels.train import DEFAULT_RECIPE, RECIPES, TrainConfig, train_from_files
+from vtmodels.catalogue import DESCRIPTIONS, MODALITIES
+from vtmodels.recipes import DEFAULT_RECIPE, RECIPES
 
 
 def _make_command(name: str) -> Any:
-    default_modality = MODELS[name][1].modality
+    default_modality = MODALITIES[name]
 
     def command(
         data: Path = typer.Argument(..., help="A vt dataset file (.h5)."),
@@ -104,6 +105,8 @@ def _make_command(name: str) -> Any:
             False, "--resume", help="Continue the run in the output folder (same options)."
         ),
     ) -> None:
+        from vtmodels.train import TrainConfig, train_from_files
+
         cfg = TrainConfig(
             model=name,
             modality=modality,
@@ -175,5 +178,5 @@ def _make_command(name: str) -> Any:
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
-    for name in MODELS:
+    for name in MODALITIES:
         groups["train"].command(name)(_make_command(name))

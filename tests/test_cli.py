@@ -21,10 +21,6 @@ from vtcli.app import COMMANDS, GROUPS, load_command
 # Libraries that cost from 0.1 s (cv2, h5py) to 1.5 s (torch) to import.
 HEAVY = ("torch", "torchvision", "sklearn", "scipy", "pandas", "matplotlib", "cv2", "h5py", "mcap")
 
-# Commands whose help names registry entries that live beside the models
-# (vtmodels.registry.MODELS): their --help imports torch.
-NEEDS_MODELS = {"train"}
-
 _PROBE = """
 import json, sys
 sys.argv = ["vt", *json.loads(sys.argv[1])]
@@ -63,7 +59,7 @@ def test_vt_help_imports_no_heavy_library_and_no_command_module() -> None:
     assert code == 0 and modules.isdisjoint(HEAVY)
 
 
-@pytest.mark.parametrize("name", [c.name for c in COMMANDS if c.name not in NEEDS_MODELS])
+@pytest.mark.parametrize("name", [c.name for c in COMMANDS])
 def test_command_help_does_not_import_torch(name: str) -> None:
     code, out, modules = _start(name, "--help")
     assert code == 0 and f"Usage: vt {name}" in out
@@ -71,14 +67,18 @@ def test_command_help_does_not_import_torch(name: str) -> None:
     assert not heavy, f"vt {name} --help imports {sorted(heavy)}"
 
 
-@pytest.mark.parametrize("name", sorted(NEEDS_MODELS))
-def test_the_commands_excepted_above_do_need_the_models(name: str) -> None:
-    # Keeps NEEDS_MODELS honest: an entry whose help no longer imports torch is taken off it.
-    _, _, modules = _start(name, "--help")
-    assert "torch" in modules
-
-
-@pytest.mark.parametrize("args", [("convert", "ycbusr"), ("convert", "mcap"), ("zoo", "show")])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("convert", "ycbusr"),
+        ("convert", "mcap"),
+        ("zoo", "show"),
+        ("train", "agn-t"),
+        ("train", "baseline"),
+        ("train", "location"),
+        ("train", "dqn"),
+    ],
+)
 def test_sub_command_help_does_not_import_torch(args: tuple[str, ...]) -> None:
     code, out, modules = _start(*args, "--help")
     assert code == 0 and f"Usage: vt {' '.join(args)}" in out
@@ -146,3 +146,13 @@ def test_unknown_command_suggests_the_near_name() -> None:
     )
     assert proc.returncode == 2
     assert "No such command 'inf'" in proc.stderr and "'info'" in proc.stderr
+
+
+def test_the_help_catalogue_names_the_registry() -> None:
+    """vt train --help lists the models from the torch-free catalogue: the same names, default
+    modalities and descriptions as the registry's classes and configs."""
+    from vtmodels.catalogue import DESCRIPTIONS, MODALITIES
+    from vtmodels.registry import MODELS
+
+    assert list(MODALITIES) == list(MODELS) == list(DESCRIPTIONS)
+    assert {name: config.modality for name, (_, config) in MODELS.items()} == MODALITIES

@@ -22,8 +22,9 @@ from sklearn.metrics import roc_auc_score
 
 from tests.test_models import one_torch_thread
 from vtmodels.agn import value_at_points
+from vtmodels.recipes import RECIPES
 from vtmodels.registry import AffordanceModel, build_tiny
-from vtmodels.train import RECIPES, train_one_epoch
+from vtmodels.train import train_one_epoch
 
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
 

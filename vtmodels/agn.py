@@ -64,7 +64,7 @@ entry in :mod:`vtmodels.registry`):
 * **Normalisation, and why the attention map needs it.** The paper names no normalisation layer;
   ``norm="none"`` is that reading, ``norm="batch"`` puts a BatchNorm2d after every convolution
   but the map's last 1x1 (:func:`normalisation`), and the ``fast`` training recipe
-  (:data:`vtmodels.train.RECIPES`) sets it. Without it the attention map collapses within the
+  (:data:`vtmodels.recipes.RECIPES`) sets it. Without it the attention map collapses within the
   first hundred steps to the all-zero map (test attention MSE at ``k * 81 / 7744``, 0.0508 for
   k = 5) and stays there: at initialisation the sigmoid is well above the masks' 1 % disk area
   everywhere, so the first MSE steps push every logit down together; once saturated the MSE's

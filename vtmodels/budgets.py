@@ -13,7 +13,7 @@ from dataclasses import dataclass
 class Budget:
     """A named training budget: ``epochs`` over the fold's training episodes, at most
     ``max_steps_per_epoch`` optimiser steps (batch 32) per epoch and ``max_steps`` in all (None:
-    no cap), trained with ``recipe`` (:data:`vtmodels.train.RECIPES`: ``fast`` or ``paper``)."""
+    no cap), trained with ``recipe`` (:data:`vtmodels.recipes.RECIPES`: ``fast`` or ``paper``)."""
 
     name: str
     epochs: int

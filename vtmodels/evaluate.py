@@ -32,7 +32,7 @@ an error, not silently mixed in.
 
 **Budgets** (:data:`vtmodels.budgets.BUDGETS`): the paper trains 1000 epochs with Adam 5e-4
 (section III-A). Each budget names its epochs, its step caps and its training recipe
-(:data:`vtmodels.train.RECIPES`); all of them are recorded in every results file (``budget``,
+(:data:`vtmodels.recipes.RECIPES`); all of them are recorded in every results file (``budget``,
 ``epochs``, ``max_steps_per_epoch``, ``max_steps``, ``recipe``):
 
 * ``quick``, 1 epoch x 3 steps, fast recipe: shows the chain working (``vt quickstart``).

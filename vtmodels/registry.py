@@ -32,21 +32,6 @@ MODELS: dict[str, tuple[type[AffordanceModel], ModelConfig]] = {
     "agn-t-tiled": (AGN, AGNConfig(modality="ft+tactile", query_pathway="tiled")),
 }
 
-DESCRIPTIONS: dict[str, str] = {
-    "baseline": "Veres et al. 2020 (reconstruction): vision + F/T, one affordance, no attention;"
-    " spatial query map",
-    "agn": "AGN, paper III-A: vision + F/T, affordance type input, attention loss; spatial query"
-    " map",
-    "agn-t": "AGN-T, paper III-A: vision + F/T + 48-d tactile; spatial query map",
-    "agn-tactile": "AGN with vision + 48-d tactile only (ablation)",
-    "agn-vision": "AGN with vision only, no touch input (ablation)",
-    "agn-t-k5": "AGN-T with ConvTranspose kernel 5 + output_padding 1 instead of kernel 6",
-    "agn-t-interp": "AGN-T with the paper's literal 192 -> 64 linear interpolation along channels",
-    "baseline-tiled": "baseline with the literal query pathway: one query vector tiled (ablation)",
-    "agn-tiled": "AGN with the literal query pathway: one query vector tiled over 11x11 (ablation)",
-    "agn-t-tiled": "AGN-T with the literal query pathway: one query vector tiled (ablation)",
-}
-
 
 def model_entry(name: str) -> tuple[type[AffordanceModel], ModelConfig]:
     """The registered (class, default config) of ``name``; an unknown name raises VtError."""

@@ -76,6 +76,7 @@ from vtmodels.checkpoint import (
     save_checkpoint,
     write_json_atomic,
 )
+from vtmodels.recipes import DEFAULT_RECIPE, TrainingRecipe, training_recipe
 from vtmodels.registry import (
     AffordanceModel,
     ModelConfig,
@@ -96,92 +97,6 @@ TRAINER_FILE = "trainer"  # trainer.json
 # TrainConfig fields that do not change the weights a run produces: a run may be resumed with
 # other values of these (a longer schedule, another device or worker count).
 RESUMABLE_CHANGES = ("epochs", "max_steps", "device", "num_workers", "eval_every", "resume")
-SCHEDULES = ("constant", "warmup")
-
-
-@dataclass(frozen=True)
-class TrainingRecipe:
-    """How a model is optimised: Adam's learning rate and L2 weight decay, the schedule, and the
-    model config fields the recipe sets (e.g. ``norm="batch"``).
-
-    Schedules (``step`` counts optimiser steps from 0): ``constant``, ``lr``; ``warmup``,
-    ``lr * min(1, (step + 1) / warmup_steps)``, a linear ramp then constant. Neither depends on
-    the planned length of the run, so a resumed run with a longer schedule is the same run.
-    """
-
-    name: str
-    lr: float
-    weight_decay: float
-    schedule: str = "constant"
-    warmup_steps: int = 0
-    model_overrides: tuple[tuple[str, Any], ...] = ()  # (field, value) of the model config
-    description: str = ""
-
-    def __post_init__(self) -> None:
-        if self.schedule not in SCHEDULES:
-            raise VtError(f"schedule {self.schedule!r} is not one of {', '.join(SCHEDULES)}")
-        if self.lr <= 0 or self.weight_decay < 0 or self.warmup_steps < 0:
-            raise VtError(f"recipe {self.name!r}: lr > 0, weight_decay >= 0, warmup_steps >= 0")
-
-    def lr_at(self, step: int) -> float:
-        """The learning rate of optimiser step ``step`` (0-based)."""
-        if self.schedule == "warmup" and self.warmup_steps:
-            return self.lr * min(1.0, (step + 1) / self.warmup_steps)
-        return self.lr
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["model_overrides"] = {k: v for k, v in self.model_overrides}
-        return d
-
-
-# Time to quality on sim-ycbusr (full scale, seed 0), seen, fold 0, AGN, batch 32, k = 5, bf16,
-# one thread, one seed each: test AUROC after 150 / 300 / 450 steps, and the training
-# CPU-seconds of 450 steps (bench/learn.py --profiles sim-ycbusr --models agn --settings seen
-# --eval-every 150 --steps 450 or 300, with the flags shown; on these episodes the centroid
-# reference scores 0.802, the oracle 0.999):
-#
-#   paper (no norm, Adam 5e-4)            --recipe paper            0.463 / 0.611 / 0.668  146 s
-#   no norm, Adam 2e-3                    --recipe paper --lr 2e-3  0.487 / 0.537
-#   batch norm, Adam 5e-4, no warm-up     --recipe fast --lr 5e-4 --warmup 0  0.605 / 0.710
-#   batch norm, Adam 2e-3, no warm-up     --recipe fast --warmup 0  0.593 / 0.785
-#   fast: batch norm, Adam 2e-3, 50 warm  --recipe fast             0.690 / 0.811 / 0.838  174 s
-#
-# Without normalisation the attention map saturates to zero (its disk AUROC 0.05-0.08, see
-# vtmodels.agn) and a larger rate does not help; batch norm is what makes both the map and the
-# attention train. It costs about 18 % per bf16 step here (0.38 against 0.32 s), with no slow
-# start (0.40 s per step over the first 150 steps, 0.38 over the next 300). The widths are the
-# paper's (not varied). On sim-vtgp (seen, fold 0) the fast recipe takes AGN-T's grasp to 0.794
-# after 600 steps (centroid 0.706) while its pushes stay near chance, and the baseline's grasp
-# to 0.888 after 300.
-RECIPES: dict[str, TrainingRecipe] = {
-    "paper": TrainingRecipe(
-        "paper",
-        lr=5e-4,
-        weight_decay=2e-4,
-        description="section III-A literally: Adam lr 5e-4, weight decay 2e-4, constant; no"
-        " normalisation layers",
-    ),
-    "fast": TrainingRecipe(
-        "fast",
-        lr=2e-3,
-        weight_decay=2e-4,
-        schedule="warmup",
-        warmup_steps=50,
-        model_overrides=(("norm", "batch"),),
-        description="batch normalisation after every convolution, Adam lr 2e-3 after a 50-step"
-        " linear warm-up, weight decay 2e-4 (bench/learn.py)",
-    ),
-}
-DEFAULT_RECIPE = "fast"
-
-
-def training_recipe(name: str) -> TrainingRecipe:
-    """The recipe called ``name``; an unknown name raises VtError listing the known ones."""
-    try:
-        return RECIPES[name]
-    except KeyError:
-        raise VtError(f"unknown recipe {name!r}; known recipes: {', '.join(RECIPES)}") from None
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ One source of truth for each part:
   without a registry entry is never listed; :func:`unlisted_models` names registered models that
   lack a recipe (a test keeps it empty);
 * **descriptions** of the affordance models are :data:`vtmodels.registry.DESCRIPTIONS`;
-* **training recipes** of the affordance models are :data:`vtmodels.train.RECIPES`: each entry
+* **training recipes** of the affordance models are :data:`vtmodels.recipes.RECIPES`: each entry
   names the one ``vt train`` uses by default (``training_recipe``) and says in its ``train``
   line what it is and how to get the paper's;
 * **the paper's figures** are :func:`vtmodels.leaderboard.reported_rows` (AUROC, Tables I-III)
@@ -43,12 +43,13 @@ import pandas as pd
 
 from vtdata.errors import VtError
 from vtmodels import explore_env, leaderboard, policy_eval
+from vtmodels.catalogue import DESCRIPTIONS
 from vtmodels.dqn import DQNConfig
 from vtmodels.location import MODEL_NAME as LOCATION_MODEL
 from vtmodels.location import LocationConfig
-from vtmodels.registry import DESCRIPTIONS, MODELS, config_to_dict
+from vtmodels.recipes import DEFAULT_RECIPE, RECIPES
+from vtmodels.registry import MODELS, config_to_dict
 from vtmodels.results import VtResultsError, find_results, load_result
-from vtmodels.train import DEFAULT_RECIPE, RECIPES
 
 PAPER = (
     'Liang, Fang, Acar, Toh, Sun, Xu, Wu: "Visuo-Tactile Manipulation Planning Using '
@@ -210,7 +211,7 @@ class Recipe:
     reference: str
     train: str
     config: dict[str, Any]
-    training_recipe: str = ""  # vtmodels.train.RECIPES name vt train uses ("" for other kinds)
+    training_recipe: str = ""  # vtmodels.recipes.RECIPES name vt train uses ("" for other kinds)
 
     def to_dict(self) -> dict[str, Any]:
         return {

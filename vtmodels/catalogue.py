@@ -1,0 +1,39 @@
+"""The registered affordance models' names, default touch inputs and one-line descriptions.
+
+Plain data without torch, so that ``vt train --help`` can list the models without importing
+them; :mod:`vtmodels.registry` holds the classes and configs under the same names (a test keeps
+the two equal).
+"""
+
+from __future__ import annotations
+
+# name -> the default --modality of the model (its config's ``modality``)
+MODALITIES: dict[str, str] = {
+    "baseline": "ft",
+    "agn": "ft",
+    "agn-t": "ft+tactile",
+    "agn-tactile": "tactile",
+    "agn-vision": "none",
+    "agn-t-k5": "ft+tactile",
+    "agn-t-interp": "ft+tactile",
+    "baseline-tiled": "ft",
+    "agn-tiled": "ft",
+    "agn-t-tiled": "ft+tactile",
+}
+
+DESCRIPTIONS: dict[str, str] = {
+    "baseline": "Veres et al. 2020 (reconstruction): vision + F/T, one affordance, no attention;"
+    " spatial query map",
+    "agn": "AGN, paper III-A: vision + F/T, affordance type input, attention loss; spatial query"
+    " map",
+    "agn-t": "AGN-T, paper III-A: vision + F/T + 48-d tactile; spatial query map",
+    "agn-tactile": "AGN with vision + 48-d tactile only (ablation)",
+    "agn-vision": "AGN with vision only, no touch input (ablation)",
+    "agn-t-k5": "AGN-T with ConvTranspose kernel 5 + output_padding 1 instead of kernel 6",
+    "agn-t-interp": "AGN-T with the paper's literal 192 -> 64 linear interpolation along channels",
+    "baseline-tiled": "baseline with the literal query pathway: one query vector tiled (ablation)",
+    "agn-tiled": "AGN with the literal query pathway: one query vector tiled over 11x11 (ablation)",
+    "agn-t-tiled": "AGN-T with the literal query pathway: one query vector tiled (ablation)",
+}
+
+__all__ = ["DESCRIPTIONS", "MODALITIES"]
