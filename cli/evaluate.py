@@ -34,9 +34,12 @@ def print_summary(summary: EvalSummary, console: Console) -> None:
         datasets = {paper_dataset(d) for d in df["dataset"]}
         paper = reported_rows()
         paper = paper[paper["dataset"].isin(datasets) & paper["model"].isin(set(df["model"]))]
-        # Only the paper rows whose (affordance, k) we measured, so the table stays readable.
-        measured = set(zip(df["affordance"], df["k"], strict=True))
-        keep = [(a, k) in measured for a, k in zip(paper["affordance"], paper["k"], strict=True)]
+        # Only the paper rows whose (affordance, k, setting) we measured: the table stays readable.
+        measured = set(zip(df["affordance"], df["k"], df["setting"], strict=True))
+        keep = [
+            key in measured
+            for key in zip(paper["affordance"], paper["k"], paper["setting"], strict=True)
+        ]
         both = pd.concat([df, paper[keep]], ignore_index=True)
         print_leaderboard(both, console, compare=True)
     console.print(

@@ -105,8 +105,14 @@ def test_budgets_resolve_and_are_recorded() -> None:
     c = EvalConfig(budget="cpu", epochs=BUDGETS["cpu"].epochs + 1).resolved()
     assert c.budget == "custom" and c.epochs == BUDGETS["cpu"].epochs + 1
     assert c.max_steps_per_epoch == BUDGETS["cpu"].max_steps_per_epoch
-    uncapped = EvalConfig(budget="quick", max_steps_per_epoch=0).resolved()
-    assert uncapped.max_steps_per_epoch is None and uncapped.budget == "custom"
+    uncapped = EvalConfig(budget="quick", max_steps=0).resolved()
+    assert uncapped.max_steps is None and uncapped.budget == "custom"
+    capped = EvalConfig(budget="cpu", max_steps_per_epoch=7).resolved()
+    assert capped.max_steps_per_epoch == 7 and capped.budget == "custom"
+    one = EvalConfig(only_folds=(0,), settings=("seen",))
+    assert one.fold_ids == (0,) and EvalConfig().fold_ids == (0, 1, 2, 3, 4)
+    with pytest.raises(VtError, match=r"expected indices in 0\.\.4"):
+        EvalConfig(only_folds=(5,))
     # the cpu budget: 800 steps in all with the fast recipe; the paper budget: the paper's recipe
     cpu = EvalConfig(budget="cpu").resolved()
     assert (cpu.budget, cpu.max_steps, cpu.recipe) == ("cpu", 800, "fast")

@@ -27,9 +27,11 @@ class Budget:
 BUDGETS: dict[str, Budget] = {
     "quick": Budget(
         "quick",
-        epochs=1,
-        max_steps_per_epoch=3,
-        description="smoke test: 1 epoch of 3 steps (fast recipe); shows the chain working",
+        epochs=1000,
+        max_steps_per_epoch=None,
+        max_steps=300,
+        description="the quickstart's: 300 optimiser steps per fold with the fast recipe (about"
+        " 2 CPU-minutes per fold)",
     ),
     "cpu": Budget(
         "cpu",
@@ -51,7 +53,23 @@ BUDGETS: dict[str, Budget] = {
 }
 CUSTOM_BUDGET = "custom"
 
+# vt quickstart: the full-size sim-vtgp, baseline and AGN-T, fold 0 of the seen setting, trained
+# side by side (two processes), the quick budget: a few minutes on 2 cores.
 QUICKSTART_PROFILE = "sim-vtgp"
-QUICKSTART_SCALE = 0.05
+QUICKSTART_SCALE = 1.0
+QUICKSTART_MODELS = ("baseline", "agn-t")
+QUICKSTART_SETTINGS = ("seen",)
+QUICKSTART_FOLDS = (0,)
+QUICKSTART_JOBS = 2
 
-__all__ = ["BUDGETS", "CUSTOM_BUDGET", "QUICKSTART_PROFILE", "QUICKSTART_SCALE", "Budget"]
+__all__ = [
+    "BUDGETS",
+    "CUSTOM_BUDGET",
+    "QUICKSTART_FOLDS",
+    "QUICKSTART_JOBS",
+    "QUICKSTART_MODELS",
+    "QUICKSTART_PROFILE",
+    "QUICKSTART_SCALE",
+    "QUICKSTART_SETTINGS",
+    "Budget",
+]

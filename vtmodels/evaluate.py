@@ -80,7 +80,16 @@ from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES
 from vtdata.splits import Splits, load_splits, make_splits, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
-from vtmodels.budgets import BUDGETS, CUSTOM_BUDGET, QUICKSTART_PROFILE, QUICKSTART_SCALE
+from vtmodels.budgets import (
+    BUDGETS,
+    CUSTOM_BUDGET,
+    QUICKSTART_FOLDS,
+    QUICKSTART_JOBS,
+    QUICKSTART_MODELS,
+    QUICKSTART_PROFILE,
+    QUICKSTART_SCALE,
+    QUICKSTART_SETTINGS,
+)
 from vtmodels.checkpoint import load_checkpoint
 from vtmodels.leaderboard import rows_from_results, write_csv
 from vtmodels.predict import predict_scores
@@ -126,6 +135,7 @@ class EvalConfig:
     settings: tuple[str, ...] = SETTINGS
     ks: tuple[int, ...] = (5,)
     n_folds: int = 5
+    only_folds: tuple[int, ...] | None = None  # run these folds of the split only (None: all)
     budget: str = "cpu"
     epochs: int | None = None
     max_steps_per_epoch: int | None = None
@@ -159,6 +169,12 @@ class EvalConfig:
             raise VtError(f"--k {','.join(map(str, self.ks))}: expected one or more k >= 1")
         if self.jobs < 1:
             raise VtError(f"--jobs {self.jobs}: expected at least 1")
+        if self.only_folds is not None and not (
+            self.only_folds and all(0 <= f < self.n_folds for f in self.only_folds)
+        ):
+            raise VtError(
+                f"folds {list(self.only_folds)}: expected indices in 0..{self.n_folds - 1}"
+            )
         if self.epochs is not None and self.epochs < 1:
             raise VtError(f"--epochs {self.epochs}: expected at least 1")
         if self.max_steps_per_epoch is not None and self.max_steps_per_epoch < 0:
@@ -200,6 +216,11 @@ class EvalConfig:
     @property
     def train_k(self) -> int:
         return max(self.ks)
+
+    @property
+    def fold_ids(self) -> tuple[int, ...]:
+        """The folds this evaluation runs: ``only_folds``, else every fold of the split."""
+        return self.only_folds if self.only_folds is not None else tuple(range(self.n_folds))
 
 
 # --------------------------------------------------------------------------------------------
@@ -587,7 +608,7 @@ def _prepare(
         splits.fold(s, 0)  # the split file must have every asked setting
     _write_plan(out_dir, data_path, ds, sha, splits_path, splits, cfg)
     episodes_sha: dict[tuple[str, int], str] = {}
-    pairs = [(s, f) for s in cfg.settings for f in range(cfg.n_folds)]
+    pairs = [(s, f) for s in cfg.settings for f in cfg.fold_ids]
     for i, (s, f) in enumerate(pairs):
         lists = {
             k: eval_episodes(ds, splits, s, f, k, seed=cfg.episode_seed, out_dir=out_dir)
@@ -608,7 +629,7 @@ def _prepare(
             config=cfg,
         )
         for s in cfg.settings
-        for f in range(cfg.n_folds)
+        for f in cfg.fold_ids
         for m in cfg.models
     ]
     return ds, splits, splits_path, tasks, episodes_sha
@@ -731,11 +752,9 @@ def collect(out_dir: str | os.PathLike[str]) -> EvalSummary:
         )
     plan = json.loads(plan_path.read_text(encoding="utf-8"))
     cfg = plan["config"]
+    folds = cfg.get("only_folds") or range(int(cfg["n_folds"]))
     expected = [
-        result_file_name(m, s, f)
-        for s in cfg["settings"]
-        for f in range(int(cfg["n_folds"]))
-        for m in cfg["models"]
+        result_file_name(m, s, f) for s in cfg["settings"] for f in folds for m in cfg["models"]
     ]
     present = [out / name for name in expected if (out / name).exists()]
     missing = [name for name in expected if not (out / name).exists()]
@@ -744,7 +763,7 @@ def collect(out_dir: str | os.PathLike[str]) -> EvalSummary:
     references = [  # the reference rows, on the same episodes
         out / name
         for s in cfg["settings"]
-        for f in range(int(cfg["n_folds"]))
+        for f in folds
         for name in (result_file_name(r, s, f) for r in REFERENCES)
         if (out / name).exists()
     ]
@@ -952,7 +971,8 @@ def quickstart(
 ) -> EvalSummary:
     """Simulate ``profile`` at ``scale`` into ``out_dir/<profile>.h5`` (kept when it exists and
     was made with the same profile, seed and scale), then :func:`evaluate` it into
-    ``out_dir/results`` (default: the three paper models, both settings, k = 5, budget quick)."""
+    ``out_dir/results`` (default: :data:`vtmodels.budgets.QUICKSTART_MODELS` on
+    ``QUICKSTART_FOLDS`` of ``QUICKSTART_SETTINGS``, k = 5, budget quick, two processes)."""
     from vtdata.sim import simulate
     from vtdata.store import write_dataset
 
@@ -968,5 +988,11 @@ def quickstart(
             )
     else:
         write_dataset(simulate(profile, seed=seed, scale=scale), data)
-    cfg = config or EvalConfig(budget="quick")
+    cfg = config or EvalConfig(
+        models=QUICKSTART_MODELS,
+        settings=QUICKSTART_SETTINGS,
+        only_folds=QUICKSTART_FOLDS,
+        budget="quick",
+        jobs=QUICKSTART_JOBS,
+    )
     return evaluate(data, out / "results", cfg, progress=progress)
