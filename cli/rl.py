@@ -46,15 +46,27 @@ THREADS_HELP = (
 def train_location_cmd(
     dataset: Path = typer.Argument(..., help="A vt simulate dataset (.h5): its simulator renders."),
     output: Path = typer.Option(..., "-o", "--output", help="Run folder to write."),
-    poses: int = typer.Option(40, "--poses", help="Rendered poses per training object."),
+    poses: int = typer.Option(160, "--poses", help="Rendered poses per training object."),
     points: int = typer.Option(
         32, "--points", help="Image positions per pose (half on the object)."
     ),
     test_poses: int = typer.Option(8, "--test-poses", help="Fresh poses per object for accuracy."),
-    epochs: int = typer.Option(4, "--epochs", help="Passes over the training pairs."),
+    epochs: int = typer.Option(3, "--epochs", help="Passes over the training pairs."),
     batch_size: int = typer.Option(64, "--batch-size", help="Pairs per step."),
-    lr: float = typer.Option(3e-4, "--lr", help="Adam learning rate."),
+    lr: float = typer.Option(3e-4, "--lr", help="Adam learning rate (cosine decay to 0)."),
     grid_px: int = typer.Option(4, "--grid-px", help="Spacing of the location-map grid, px."),
+    refine_px: int = typer.Option(
+        2, "--refine-px", help="Finer grid on the map's region boundaries, px (0: off)."
+    ),
+    window_px: int = typer.Option(
+        44, "--window-px", help="Image pixels across the 88 px input crop (44: 2x zoom)."
+    ),
+    augment: bool = typer.Option(
+        True, "--augment/--no-augment", help="Random rotations and mirror images of the crops."
+    ),
+    balance_regions: bool = typer.Option(
+        False, "--balance-regions", help="Object positions drawn evenly over its regions."
+    ),
     test_objects: str = typer.Option(
         "",
         "--test-objects",
@@ -67,7 +79,7 @@ def train_location_cmd(
     """Train the location classifier (AlexNet, untrained weights) on rendered image-position pairs
     labelled with the object's regions (background, end, straight, corner, junction, cross), and
     report its accuracy on held-out poses and held-out objects."""
-    from vtmodels.location import LocationTrainConfig, train_location_from_file
+    from vtmodels.location import LocationConfig, LocationTrainConfig, train_location_from_file
 
     _threads(threads)
     cfg = LocationTrainConfig(
@@ -78,12 +90,15 @@ def train_location_cmd(
         batch_size=batch_size,
         lr=lr,
         grid_px=grid_px,
+        augment=augment,
+        balance_regions=balance_regions,
         test_objects=_names(test_objects) or (),
         seed=seed,
         device=device,
     )
+    model = LocationConfig(window_px=window_px, refine_px=refine_px)
     with progress_bar("train location", "steps") as progress:
-        run = train_location_from_file(dataset, output, cfg, progress=progress)
+        run = train_location_from_file(dataset, output, cfg, model, progress=progress)
     import json
 
     meta = json.loads((run / "checkpoint.json").read_text())
@@ -109,6 +124,7 @@ def train_location_cmd(
         )
     con = Console()
     con.print(t)
+    con.print(f"trained in {meta['train_s']:.0f} s")
     con.print(f"wrote {run}/checkpoint.json, {run}/model.safetensors", soft_wrap=True)
 
 

@@ -70,11 +70,71 @@ def test_centred_crops_pixel_by_pixel() -> None:
     crops = centred_crops(image, np.array([[10.0, 20.0], [87.0, 0.0]]))
     assert crops.shape == (2, 3, 88, 88) and crops.dtype == torch.float32
     c = crops[0].numpy()
-    np.testing.assert_allclose(c[:, 44, 44], image[20, 10] / 255.0, rtol=1e-6)
-    np.testing.assert_allclose(c[:, 44 + 5, 44 + 3], image[25, 13] / 255.0, rtol=1e-6)
-    assert not c[:, 0, 0].any()  # (row -24, column -34) lies outside the image: zero
-    np.testing.assert_allclose(crops[1].numpy()[:, 44, 44], image[0, 87] / 255.0, rtol=1e-6)
-    assert not crops[1].numpy()[:, 44, 45:].any()  # right of column 87: outside
+    np.testing.assert_allclose(c[:, 44, 44], image[20, 10] / 255.0, atol=1e-5)
+    np.testing.assert_allclose(c[:, 44 + 5, 44 + 3], image[25, 13] / 255.0, atol=1e-5)
+    assert np.abs(c[:, 0, 0]).max() < 1e-5  # (row -24, column -34) lies outside: zero
+    np.testing.assert_allclose(crops[1].numpy()[:, 44, 44], image[0, 87] / 255.0, atol=1e-5)
+    assert np.abs(crops[1].numpy()[:, 44, 45:]).max() < 1e-5  # right of column 87: outside
+
+
+def test_turned_mirrored_and_zoomed_crops_by_hand() -> None:
+    rng = np.random.default_rng(1)
+    image = rng.integers(0, 256, (88, 88, 3), dtype=np.uint8)
+    px, py = 40, 50
+    quarter = centred_crops(image, np.array([[px, py]]), angles=np.array([np.pi / 2]))[0]
+    flipped = centred_crops(image, np.array([[px, py]]), flips=np.array([True]))[0]
+    zoomed = centred_crops(image, np.array([[px, py]]), window_px=44)[0]
+    for r, c in ((44, 44), (44, 50), (30, 47), (60, 39)):
+        # turned by +90 degrees: crop offset (c - 44, r - 44) samples image (-(r - 44), c - 44)
+        np.testing.assert_allclose(
+            quarter[:, r, c].numpy(), image[py + c - 44, px - (r - 44)] / 255.0, atol=1e-5
+        )
+        np.testing.assert_allclose(
+            flipped[:, r, c].numpy(), image[py + r - 44, px - (c - 44)] / 255.0, atol=1e-5
+        )
+    # two crop pixels per image pixel: even offsets land on pixels, odd ones halfway between
+    np.testing.assert_allclose(zoomed[:, 44, 46].numpy(), image[py, px + 1] / 255.0, atol=1e-5)
+    np.testing.assert_allclose(zoomed[:, 40, 44].numpy(), image[py - 2, px] / 255.0, atol=1e-5)
+    halfway = (image[py, px + 1].astype(float) + image[py, px + 2]) / 2 / 255.0
+    np.testing.assert_allclose(zoomed[:, 44, 47].numpy(), halfway, atol=1e-5)
+
+
+class LongBar(FakeSimulator):
+    """A bar of 6 cells: 2 ends, 4 straight cells."""
+
+    def cell_map(self, object_name: str, pose: np.ndarray) -> np.ndarray:
+        x0, y0 = float(pose[0]) - 30, float(pose[1]) - 5
+        cols, rows = np.arange(88)[None, :], np.arange(88)[:, None]
+        inside = (cols >= x0) & (cols < x0 + 60) & (rows >= y0) & (rows < y0 + 10)
+        cell = np.broadcast_to(np.floor((cols - x0) / 10), inside.shape)
+        return np.where(inside, cell, -1).astype(np.int16)
+
+    def sample_pose(self, rng: np.random.Generator) -> np.ndarray:
+        return np.array([rng.uniform(32, 56), rng.uniform(10, 78), 0.0], dtype=np.float32)
+
+
+@pytest.mark.parametrize("balance", [False, True])
+def test_pairs_sample_the_object_its_rim_and_the_image(balance: bool) -> None:
+    from vtmodels.location import make_location_samples
+
+    sim = LongBar()
+    rng = np.random.default_rng(0)
+    n_poses = 60
+    pairs = make_location_samples(sim, ["bar"], n_poses, 32, rng, 0.25, 6, balance)
+    assert pairs.images.shape == (n_poses, 88, 88, 3) and pairs.labels.shape == (n_poses * 32,)
+    groups = np.arange(n_poses * 32) % 32  # per image: 16 on the object, 8 on its rim, 8 anywhere
+    on = pairs.labels[groups < 16]
+    assert (on > 0).all()
+    ends = float(np.mean(on == REGIONS.index("end")))
+    # uniform over pixels: 2 of 6 cells are ends; balanced over regions: half
+    assert ends == pytest.approx(0.5 if balance else 1 / 3, abs=0.05), ends
+    for i in range(n_poses):
+        bar = pairs.images[i, :, :, 0] == 200  # the fake render paints the bar (200, 160, 60)
+        obj = np.argwhere(bar)
+        rim = pairs.points[np.flatnonzero(pairs.image_index == i)[16:24]].astype(int)
+        for x, y in rim:
+            chebyshev = np.abs(obj - [y, x]).max(axis=1).min()
+            assert not bar[y, x] and 1 <= chebyshev <= 6, (x, y, chebyshev)
 
 
 def test_location_map_takes_the_nearest_grid_label(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -83,12 +143,39 @@ def test_location_map_takes_the_nearest_grid_label(monkeypatch: pytest.MonkeyPat
     monkeypatch.setattr(
         model, "classify", lambda image, points: (points[:, 0] // 22).astype(np.int64)
     )
-    m = model.location_map(np.zeros((88, 88, 3), np.uint8), grid_px=8)
+    m = model.location_map(np.zeros((88, 88, 3), np.uint8), grid_px=8, refine_px=0)
     centres = grid_centres(8)
     assert centres.shape == (121, 2) and centres[0].tolist() == [3.5, 3.5]
     for col in (0, 7, 8, 43, 44, 87):
         nearest = centres[np.argmin(np.abs(centres[:11, 0] - col)), 0]
         assert m[5, col] == nearest // 22, col
+
+
+def test_refined_map_is_exact_on_a_disc_and_cheaper_than_a_fine_grid(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    model = build_classifier(LocationConfig(hidden=8), seed=0)
+    calls: list[int] = []
+
+    def disc(image: np.ndarray, points: np.ndarray) -> np.ndarray:
+        # label 2 inside a disc of radius 14 px about (30.3, 40.8), 1 in a bar to its right
+        calls.append(len(points))
+        x, y = points[:, 0], points[:, 1]
+        inside = (x - 30.3) ** 2 + (y - 40.8) ** 2 <= 14.0**2
+        bar = (x >= 60) & (x <= 72) & (y >= 20) & (y <= 50)
+        return np.where(inside, 2, np.where(bar, 1, 0)).astype(np.int64)
+
+    monkeypatch.setattr(model, "classify", disc)
+    blank = np.zeros((88, 88, 3), np.uint8)
+    m = model.location_map(blank, grid_px=8, refine_px=1)
+    ys, xs = np.mgrid[0:88, 0:88]
+    truth = disc(blank, np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float64)).reshape(88, 88)
+    calls.pop()  # the truth's own call
+    assert m.dtype == np.uint8 and (m == truth).all()
+    # 121 coarse centres, then 64 per refined block: far fewer than the 7744 of a 1 px grid
+    assert calls[0] == 121 and calls[1] % 64 == 0 and sum(calls) < 7744 / 2, calls
+    coarse = model.location_map(blank, grid_px=8, refine_px=0)
+    assert (coarse != truth).sum() > 100  # what refinement fixed
 
 
 class TwoBars(FakeSimulator):
@@ -116,6 +203,10 @@ def test_training_learns_regions_and_reports_held_out_objects(tmp_path: Path) ->
         batch_size=32,
         lr=3e-4,
         grid_px=8,
+        # 108 steps end while AlexNet from scratch is still leaving its all-background plateau:
+        # cosine decay or rotated crops (defaults, for a run of thousands) would hold it there
+        augment=False,
+        cosine=False,
         test_objects=("short",),
     )
     run = train_location(sim, tmp_path / "loc", cfg, LocationConfig(hidden=128))

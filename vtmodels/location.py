@@ -20,10 +20,12 @@ cross       four neighbours (the centre of the X)
 
 Neighbours are cells whose pixels touch along an edge in the cell map at pose angle 0.
 
-**Input.** A pair (image, position) becomes one 88x88 crop of the image *centred at the
-position* (the image is zero-padded by 44 px on every side, so the whole object stays in view
-wherever the position is). The classifier then labels the crop's centre pixel; centring gives
-translation equivariance for free, and keeps AlexNet's three RGB input channels.
+**Input.** A pair (image, position) becomes one 88x88 crop *centred at the position* and
+covering ``window_px`` = 44 image pixels (a 2x zoom, bilinear; outside the image is zero). The
+classifier then labels the crop's centre pixel; centring gives translation equivariance for
+free, and keeps AlexNet's three RGB input channels. A 44 px window still shows every cell
+edge-neighbour of the position (cells are about 13 px), and the zoom halves the stride of
+AlexNet's first layer (4 px) relative to the image, where region boundaries are decided.
 
 **Network.** ``torchvision.models.alexnet(weights=None)``'s ``features`` unchanged (untrained
 weights; nothing is downloaded). On an 88x88 input they end in a 256x1x1 map (21 -> 10 -> 4 -> 1
@@ -32,8 +34,18 @@ px), where AlexNet's 6x6 adaptive pool would only copy that one vector 36 times 
 average pool and two fc layers of ``hidden`` units with dropout, as in AlexNet's classifier but
 sized for the 256-value feature.
 
-**Location map.** The classifier is run at the centres of a grid of ``grid_px`` spacing; each
-pixel takes the label of its nearest grid centre. The map is uint8 [88, 88], 0 background.
+**Training pairs.** ``n_poses`` fresh renders per object, ``n_points`` positions each: half on
+the object, a quarter on the background within 8 px of it (where the outline is decided), the
+rest anywhere. Each crop is turned by a random angle and mirrored with probability 1/2 (a
+region's type is invariant to both; the renders' light direction is not, which the crop then
+varies too). Adam with cosine decay of the learning rate to 0.
+
+**Location map.** The classifier is run at the centres of a grid of ``grid_px`` = 4 spacing;
+each pixel takes the label of its nearest grid centre. Blocks whose label differs from one of
+their 8 neighbours' are then classified again on a ``refine_px`` = 2 grid: with true labels at
+the grid points this lifts the map's mean IoU from 0.79 (4 px grid) to 0.88, the same as a
+uniform 2 px grid, at 1.7 rather than 4 times the 484 crops of the 4 px grid (sim-vtgp, 32
+poses). The map is uint8 [88, 88], 0 background.
 """
 
 from __future__ import annotations
@@ -150,16 +162,68 @@ class RegionLabeler:
 # Crops
 
 
-def centred_crops(image: np.ndarray, points: np.ndarray) -> torch.Tensor:
-    """88x88 crops of ``image`` (uint8 [88, 88, 3]) centred at ``points`` [n, 2] (x, y px,
-    rounded), outside the image zero: float32 [n, 3, 88, 88] in [0, 1]."""
+def centred_crops(
+    image: np.ndarray,
+    points: np.ndarray,
+    window_px: float = CROP,
+    angles: np.ndarray | None = None,
+    flips: np.ndarray | None = None,
+) -> torch.Tensor:
+    """88x88 crops of one ``image`` (uint8 [88, 88, 3]) centred at ``points`` [n, 2] (x, y px,
+    pixel centres at integers): float32 [n, 3, 88, 88] in [0, 1], outside the image zero.
+    See :func:`crops_at` for ``window_px``, ``angles`` and ``flips``."""
+    n = np.asarray(points).reshape(-1, 2).shape[0]
     img = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float() / 255.0
-    padded = F.pad(img, (_HALF, _HALF, _HALF, _HALF))  # (3, 176, 176)
-    pts = np.clip(np.rint(np.asarray(points, dtype=np.float64)), 0, S.IMAGE_SIZE - 1).astype(int)
-    # The crop centred at (x, y) starts at padded column x, row y (the 44 px pad cancels).
-    windows = padded.unfold(1, CROP, 1).unfold(2, CROP, 1)  # (3, 89, 89, 88, 88), a view
-    crops = windows[:, pts[:, 1], pts[:, 0]]  # (3, n, 88, 88)
-    return crops.permute(1, 0, 2, 3).contiguous()
+    return _sample(img.expand(n, -1, -1, -1), points, window_px, angles, flips)
+
+
+def crops_at(
+    images: np.ndarray,
+    points: np.ndarray,
+    window_px: float = CROP,
+    angles: np.ndarray | None = None,
+    flips: np.ndarray | None = None,
+) -> torch.Tensor:
+    """Crop ``i`` of ``images`` (uint8 [n, 88, 88, 3]) centred at ``points[i]`` (x, y px):
+    float32 [n, 3, 88, 88] in [0, 1], outside the image zero.
+
+    Crop pixel (44, 44) is the point itself. The crop covers a square of ``window_px`` image
+    pixels (88: one crop pixel per image pixel; 44: each image pixel spans two, bilinear),
+    turned by ``angles`` [n] rad about the point and, where ``flips`` [n] is true, mirrored
+    left-right first (the augmentations of training; a region's type does not change under
+    either). Crop pixel (r, c) samples image point ``p + R(angle) F (c - 44, r - 44) s`` with
+    ``F = diag(-1, 1)`` for a flip and ``s = window_px / 88``.
+    """
+    imgs = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float() / 255.0
+    return _sample(imgs, points, window_px, angles, flips)
+
+
+def _sample(
+    imgs: torch.Tensor,
+    points: np.ndarray,
+    window_px: float,
+    angles: np.ndarray | None,
+    flips: np.ndarray | None,
+) -> torch.Tensor:
+    """:func:`crops_at` on images float32 [n, 3, 88, 88] in [0, 1]."""
+    pts = torch.as_tensor(np.asarray(points, dtype=np.float32)).reshape(-1, 2)
+    n = pts.shape[0]
+    scale = float(window_px) / CROP
+    ang = torch.zeros(n) if angles is None else torch.as_tensor(angles, dtype=torch.float32)
+    mirror = torch.ones(n)
+    if flips is not None:
+        mirror = 1.0 - 2.0 * torch.as_tensor(np.asarray(flips), dtype=torch.float32)
+    cos, sin = torch.cos(ang) * scale, torch.sin(ang) * scale
+    theta = torch.empty(n, 2, 3)
+    theta[:, 0, 0], theta[:, 0, 1] = cos * mirror, -sin
+    theta[:, 1, 0], theta[:, 1, 1] = sin * mirror, cos
+    # grid_sample reads image x_px at (2 x_px + 1) / 88 - 1 and writes crop pixel j at
+    # u = (2 j + 1) / 88 - 1 (align_corners=False), so j - 44 = 44 (u - h) with h = 1/88 and
+    # the offset is 2 p / 88 - 1 + h - A h for A = R(angle) F s.
+    half = torch.full((n, 2, 1), 1.0 / CROP)
+    theta[:, :, 2:] = (2.0 * pts / CROP - 1.0).unsqueeze(2) + half - theta[:, :, :2] @ half
+    grid = F.affine_grid(theta, [n, 3, CROP, CROP], align_corners=False)
+    return F.grid_sample(imgs, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
 
 
 def grid_axis(grid_px: int) -> np.ndarray:
@@ -190,6 +254,8 @@ class LocationConfig:
     # on a small two-object set), so it is off by default.
     dropout: float = 0.0
     n_classes: int = N_REGIONS
+    window_px: int = 44  # image pixels across the 88 px input crop: 2x zoom
+    refine_px: int = 2  # location map: finer grid on the coarse grid's region boundaries
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -226,18 +292,57 @@ class LocationClassifier(nn.Module):
         device = next(self.parameters()).device
         out = []
         for i in range(0, len(points), batch_size):
-            crops = centred_crops(image, points[i : i + batch_size]).to(device)
+            crops = centred_crops(image, points[i : i + batch_size], self.config.window_px)
+            crops = crops.to(device)
             out.append(self(crops).argmax(dim=1).cpu())
         return torch.cat(out).numpy() if out else np.zeros(0, dtype=np.int64)
 
-    def location_map(self, image: np.ndarray, grid_px: int = 4) -> np.ndarray:
-        """The location map of an image: uint8 [88, 88] region labels, 0 background."""
+    def location_map(
+        self, image: np.ndarray, grid_px: int = 4, refine_px: int | None = None
+    ) -> np.ndarray:
+        """The location map of an image: uint8 [88, 88] region labels, 0 background.
+
+        Every pixel takes the label of its nearest centre on a ``grid_px`` grid; then every
+        block whose label differs from one of its 8 neighbours' is classified again on a
+        ``refine_px`` grid inside it (``refine_px`` None: the config's; 0 or >= ``grid_px``:
+        no refinement). Region boundaries are where the coarse grid errs, and they are a
+        small part of the image, so this costs a fraction of a ``refine_px`` grid.
+        """
+        refine = self.config.refine_px if refine_px is None else refine_px
         centres = grid_centres(grid_px)
         labels = self.classify(image, centres)
         g = grid_axis(grid_px).size
         grid = labels.reshape(g, g)  # (rows, columns)
         idx = np.minimum(np.arange(S.IMAGE_SIZE) // grid_px, g - 1)
-        return grid[idx[:, None], idx[None, :]].astype(np.uint8)
+        out = grid[idx[:, None], idx[None, :]].astype(np.uint8)
+        if not 0 < refine < grid_px:
+            return out
+        pad = np.pad(grid, 1, mode="edge")
+        mixed = np.zeros_like(grid, dtype=bool)
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                mixed |= pad[1 + dy : 1 + dy + g, 1 + dx : 1 + dx + g] != grid
+        blocks, points = [], []
+        for r, c in np.argwhere(mixed):
+            y0, x0 = r * grid_px, c * grid_px
+            y1 = S.IMAGE_SIZE if r == g - 1 else y0 + grid_px
+            x1 = S.IMAGE_SIZE if c == g - 1 else x0 + grid_px
+            ys = np.arange(y0 + refine / 2 - 0.5, y1, refine)
+            xs = np.arange(x0 + refine / 2 - 0.5, x1, refine)
+            blocks.append((y0, y1, x0, x1, ys.size, xs.size))
+            gx, gy = np.meshgrid(xs, ys)
+            points.append(np.stack([gx.ravel(), gy.ravel()], axis=1))
+        if not points:
+            return out
+        fine = self.classify(image, np.concatenate(points).astype(np.float32))
+        k = 0
+        for y0, y1, x0, x1, ny, nx in blocks:
+            sub = fine[k : k + ny * nx].reshape(ny, nx)
+            k += ny * nx
+            iy = np.minimum((np.arange(y0, y1) - y0) // refine, ny - 1)
+            ix = np.minimum((np.arange(x0, x1) - x0) // refine, nx - 1)
+            out[y0:y1, x0:x1] = sub[iy[:, None], ix[None, :]]
+        return out
 
 
 def build_classifier(config: LocationConfig, seed: int) -> LocationClassifier:
@@ -270,18 +375,26 @@ class ClassifierLocationMap:
 @dataclass(frozen=True)
 class LocationTrainConfig:
     """Training pairs: ``n_poses`` rendered poses per object, ``n_points`` positions per image
-    (half on the object, uniform over its pixels; half uniform over the image). ``test_objects``
-    are held out of training entirely (accuracy on unseen shapes); every object also gets
-    ``n_test_poses`` fresh poses for the held-out-pose accuracy."""
+    (half on the object, uniform over its pixels or, with ``balance_regions``, over its regions
+    first; ``near_share`` on the background within ``near_px`` of the object; the rest uniform
+    over the image). ``augment``: random rotations and mirror images of the crops; ``cosine``:
+    the learning rate decays to 0 over the run. ``test_objects`` are held out of training
+    entirely (accuracy on unseen shapes); every object also gets ``n_test_poses`` fresh poses
+    for the held-out-pose accuracy."""
 
-    n_poses: int = 40
+    n_poses: int = 160
     n_points: int = 32
     n_test_poses: int = 8
-    epochs: int = 4
+    epochs: int = 3
     batch_size: int = 64
     lr: float = 3e-4
     weight_decay: float = 1e-4
     grid_px: int = 4
+    near_share: float = 0.25
+    near_px: int = 8
+    balance_regions: bool = False
+    augment: bool = True
+    cosine: bool = True
     test_objects: tuple[str, ...] = ()
     seed: int = 0
     device: str = "cpu"
@@ -310,8 +423,14 @@ def make_location_samples(
     n_poses: int,
     n_points: int,
     rng: np.random.Generator,
+    near_share: float = 0.0,
+    near_px: int = 8,
+    balance_regions: bool = False,
 ) -> LocationSamples:
-    """Render each object at ``n_poses`` random poses and label ``n_points`` positions each."""
+    """Render each object at ``n_poses`` random poses and label ``n_points`` positions each:
+    half on the object (uniform over its pixels, or over its regions first when
+    ``balance_regions``), ``near_share`` on the background within ``near_px`` of the object
+    (where the object's outline must be found), the rest uniform over the image."""
     labeler = RegionLabeler(sim)
     images, index, points, labels, names = [], [], [], [], []
     for name in objects:
@@ -321,9 +440,23 @@ def make_location_samples(
             regions = labeler.region_map(name, pose)
             on = np.argwhere(regions > 0)  # (row, col)
             n_on = n_points // 2 if on.size else 0
-            pick = on[rng.integers(0, len(on), n_on)] if n_on else np.zeros((0, 2), int)
-            pts_on = pick[:, ::-1].astype(np.float32)
-            pts_any = rng.integers(0, S.IMAGE_SIZE, (n_points - n_on, 2)).astype(np.float32)
+            if balance_regions and n_on:
+                present = np.unique(regions[regions > 0])
+                which = present[rng.integers(0, present.size, n_on)]
+                pick = np.zeros((n_on, 2), int)
+                for r in present:
+                    cand = np.argwhere(regions == r)
+                    sel = which == r
+                    pick[sel] = cand[rng.integers(0, len(cand), int(sel.sum()))]
+            else:
+                pick = on[rng.integers(0, len(on), n_on)] if n_on else np.zeros((0, 2), int)
+            n_near = round(near_share * n_points) if n_on else 0
+            band = np.argwhere(_near_band(regions > 0, near_px))
+            n_near = n_near if band.size else 0
+            near = band[rng.integers(0, len(band), n_near)] if n_near else np.zeros((0, 2), int)
+            pts_on = np.concatenate([pick, near])[:, ::-1].astype(np.float32)
+            n_any = n_points - len(pts_on)
+            pts_any = rng.integers(0, S.IMAGE_SIZE, (n_any, 2)).astype(np.float32)
             pts = np.concatenate([pts_on, pts_any])
             rc = pts.astype(int)
             images.append(image)
@@ -340,22 +473,13 @@ def make_location_samples(
     )
 
 
-def _crops_of(samples: LocationSamples, rows: np.ndarray) -> torch.Tensor:
-    parts = [
-        centred_crops(samples.images[i], samples.points[rows[samples.image_index[rows] == i]])
-        for i in np.unique(samples.image_index[rows])
-    ]
-    return torch.cat(parts)
+def _near_band(on: np.ndarray, near_px: int) -> np.ndarray:
+    """Background pixels within ``near_px`` (Chebyshev) of an object pixel: bool [H, W]."""
+    import cv2
 
-
-def _labels_of(samples: LocationSamples, rows: np.ndarray) -> np.ndarray:
-    # Same order as _crops_of: grouped by image, in row order within an image.
-    return np.concatenate(
-        [
-            samples.labels[rows[samples.image_index[rows] == i]]
-            for i in np.unique(samples.image_index[rows])
-        ]
-    )
+    k = 2 * near_px + 1
+    grown = cv2.dilate(on.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    return grown & ~on
 
 
 def region_iou(confusion: np.ndarray) -> dict[str, float | None]:
@@ -459,7 +583,16 @@ def train_location(
     if not train_objects:
         raise VtError("every object is held out: leave at least one object for training")
     rng = np.random.default_rng(train.seed)
-    samples = make_location_samples(sim, train_objects, train.n_poses, train.n_points, rng)
+    samples = make_location_samples(
+        sim,
+        train_objects,
+        train.n_poses,
+        train.n_points,
+        rng,
+        train.near_share,
+        train.near_px,
+        train.balance_regions,
+    )
     device = torch.device(train.device)
     model = build_classifier(config, train.seed).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=train.lr, weight_decay=train.weight_decay)
@@ -467,6 +600,10 @@ def train_location(
     n = samples.labels.shape[0]
     steps_per_epoch = (n + train.batch_size - 1) // train.batch_size
     total = steps_per_epoch * train.epochs
+    sched = (
+        torch.optim.lr_scheduler.CosineAnnealingLR(opt, total) if train.cosine and total else None
+    )
+    aug_rng = np.random.default_rng([train.seed, 2])
     history = []
     done = 0
     t_start = time.perf_counter()
@@ -475,14 +612,22 @@ def train_location(
         order = torch.randperm(n, generator=gen).numpy()
         losses, correct = [], 0
         for i in range(0, n, train.batch_size):
-            rows = np.sort(order[i : i + train.batch_size])
-            x = _crops_of(samples, rows).to(device)
-            y = torch.from_numpy(_labels_of(samples, rows)).to(device)
+            rows = order[i : i + train.batch_size]
+            angles = flips = None
+            if train.augment:
+                angles = aug_rng.uniform(-np.pi, np.pi, rows.size)
+                flips = aug_rng.random(rows.size) < 0.5
+            images = samples.images[samples.image_index[rows]]
+            x = crops_at(images, samples.points[rows], config.window_px, angles, flips)
+            x = x.to(device)
+            y = torch.from_numpy(samples.labels[rows]).to(device)
             logits = model(x)
             loss = F.cross_entropy(logits, y)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            if sched is not None:
+                sched.step()
             losses.append(float(loss.detach()))
             correct += int((logits.argmax(1) == y).sum())
             done += 1
@@ -551,8 +696,10 @@ def load_location(run_dir: str | Path, device: str = "cpu") -> tuple[LocationCla
     meta, weights = read_run_folder(
         run_dir, MODEL_NAME, "location-classifier", "; make one with vt train location"
     )
+    # runs from before zoom and refinement were options: full-size crops, no refinement
+    old = {"window_px": CROP, "refine_px": 0}
     try:
-        config = LocationConfig(**meta["config"])
+        config = LocationConfig(**{**old, **meta["config"]})
     except TypeError as e:
         raise VtError(f"{weights.parent / 'checkpoint.json'}: bad config ({e})") from None
     model = LocationClassifier(config)
