@@ -48,7 +48,7 @@ def train_location_cmd(
     output: Path = typer.Option(..., "-o", "--output", help="Run folder to write."),
     poses: int = typer.Option(160, "--poses", help="Rendered poses per training object."),
     points: int = typer.Option(
-        32, "--points", help="Image positions per pose (half on the object)."
+        32, "--points", help="Image positions per pose (half on the object, 1/4 on its rim)."
     ),
     test_poses: int = typer.Option(8, "--test-poses", help="Fresh poses per object for accuracy."),
     epochs: int = typer.Option(3, "--epochs", help="Passes over the training pairs."),

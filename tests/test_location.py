@@ -99,6 +99,19 @@ def test_turned_mirrored_and_zoomed_crops_by_hand() -> None:
     np.testing.assert_allclose(zoomed[:, 44, 47].numpy(), halfway, atol=1e-5)
 
 
+def test_shuffled_channels_are_each_crops_own_channels_in_every_order() -> None:
+    from vtmodels.location import shuffle_channels
+
+    crops = torch.rand(600, 3, 4, 4)
+    out = shuffle_channels(crops, np.random.default_rng(0))
+    orders = set()
+    for a, b in zip(crops, out, strict=True):
+        order = tuple(int((a == b[k]).all(dim=(1, 2)).nonzero()[0, 0]) for k in range(3))
+        assert sorted(order) == [0, 1, 2]
+        orders.add(order)
+    assert len(orders) == 6
+
+
 class LongBar(FakeSimulator):
     """A bar of 6 cells: 2 ends, 4 straight cells."""
 
@@ -234,6 +247,10 @@ def test_bad_inputs(tmp_path: Path) -> None:
         train_location(FakeSimulator(), tmp_path / "x", LocationTrainConfig(test_objects=("Q",)))
     with pytest.raises(VtError, match="every object is held out"):
         train_location(FakeSimulator(), tmp_path / "x", LocationTrainConfig(test_objects=("bar",)))
+    with pytest.raises(VtError, match="window 0 px must be >= 1"):
+        train_location(FakeSimulator(), tmp_path / "x", config=LocationConfig(window_px=0))
+    with pytest.raises(VtError, match=r"near_share 0\.7"):
+        train_location(FakeSimulator(), tmp_path / "x", LocationTrainConfig(near_share=0.7))
     with pytest.raises(VtError, match="not a location-classifier run"):
         load_location(tmp_path)
 

@@ -377,7 +377,8 @@ class LocationTrainConfig:
     """Training pairs: ``n_poses`` rendered poses per object, ``n_points`` positions per image
     (half on the object, uniform over its pixels or, with ``balance_regions``, over its regions
     first; ``near_share`` on the background within ``near_px`` of the object; the rest uniform
-    over the image). ``augment``: random rotations and mirror images of the crops; ``cosine``:
+    over the image). ``augment``: random rotations and mirror images of the crops;
+    ``recolour``: their RGB channels shuffled (:func:`shuffle_channels`); ``cosine``:
     the learning rate decays to 0 over the run. ``test_objects`` are held out of training
     entirely (accuracy on unseen shapes); every object also gets ``n_test_poses`` fresh poses
     for the held-out-pose accuracy."""
@@ -394,6 +395,7 @@ class LocationTrainConfig:
     near_px: int = 8
     balance_regions: bool = False
     augment: bool = True
+    recolour: bool = False
     cosine: bool = True
     test_objects: tuple[str, ...] = ()
     seed: int = 0
@@ -471,6 +473,13 @@ def make_location_samples(
         labels=np.concatenate(labels),
         objects=names,
     )
+
+
+def shuffle_channels(crops: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
+    """Each crop [n, 3, H, W] with its RGB channels in a random order (one of the 6, uniform):
+    an unseen object comes in an unseen colour, and a region's type does not depend on it."""
+    perm = torch.from_numpy(np.argsort(rng.random((crops.shape[0], 3)), axis=1))
+    return torch.take_along_dim(crops, perm[:, :, None, None], dim=1)
 
 
 def _near_band(on: np.ndarray, near_px: int) -> np.ndarray:
@@ -579,6 +588,13 @@ def train_location(
             f"--test-objects {unknown} are not objects of this dataset; objects are "
             + ", ".join(sim.object_names)
         )
+    if config.window_px < 1 or config.refine_px < 0:
+        raise VtError(
+            f"location window {config.window_px} px must be >= 1 and refinement grid "
+            f"{config.refine_px} px >= 0"
+        )
+    if not 0.0 <= train.near_share <= 0.5:
+        raise VtError(f"near_share {train.near_share} must lie in [0, 0.5] (half is on the object)")
     train_objects = [o for o in sim.object_names if o not in train.test_objects]
     if not train_objects:
         raise VtError("every object is held out: leave at least one object for training")
@@ -619,6 +635,8 @@ def train_location(
                 flips = aug_rng.random(rows.size) < 0.5
             images = samples.images[samples.image_index[rows]]
             x = crops_at(images, samples.points[rows], config.window_px, angles, flips)
+            if train.recolour:
+                x = shuffle_channels(x, aug_rng)
             x = x.to(device)
             y = torch.from_numpy(samples.labels[rows]).to(device)
             logits = model(x)
