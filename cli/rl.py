@@ -51,7 +51,7 @@ def train_location_cmd(
         32, "--points", help="Image positions per pose (half on the object, 1/4 on its rim)."
     ),
     test_poses: int = typer.Option(8, "--test-poses", help="Fresh poses per object for accuracy."),
-    epochs: int = typer.Option(3, "--epochs", help="Passes over the training pairs."),
+    epochs: int = typer.Option(5, "--epochs", help="Passes over the training pairs."),
     batch_size: int = typer.Option(64, "--batch-size", help="Pairs per step."),
     lr: float = typer.Option(3e-4, "--lr", help="Adam learning rate (cosine decay to 0)."),
     grid_px: int = typer.Option(4, "--grid-px", help="Spacing of the location-map grid, px."),

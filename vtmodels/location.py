@@ -386,7 +386,7 @@ class LocationTrainConfig:
     n_poses: int = 160
     n_points: int = 32
     n_test_poses: int = 8
-    epochs: int = 3
+    epochs: int = 5
     batch_size: int = 64
     lr: float = 3e-4
     weight_decay: float = 1e-4
