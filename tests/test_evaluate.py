@@ -348,11 +348,14 @@ def test_emit_jobs_commands_reproduce_evaluate(
 
 @pytest.mark.slow
 def test_parallel_jobs_give_the_same_figures(data_file: Path, tmp_path: Path) -> None:
+    # The paper recipe (no batch norm): with batch norm over 4-episode batches, the last-bit
+    # differences of one thread against two grow to ~5e-5 within two steps.
     cfg = EvalConfig(
         models=("agn-t",),
         settings=("unseen",),
         n_folds=2,
         tiny=True,
+        recipe="paper",
         **FAST,  # type: ignore[arg-type]
     )
     one = evaluate(data_file, tmp_path / "one", cfg)
