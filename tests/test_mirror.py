@@ -38,11 +38,6 @@ def _mirrored(profile: Profile, horizontal: bool, vertical: bool) -> Profile:
     return dataclasses.replace(profile, objects=tuple(objects))
 
 
-def _noise(uniform: np.ndarray) -> TrialNoise:
-    z = TrialNoise.zeros(uniform.shape[0])
-    return TrialNoise(uniform=uniform, ft=z.ft, tactile=z.tactile, drift=z.drift)
-
-
 def _dataset(sim: Simulator, seed: int) -> tuple[Dataset, np.ndarray]:
     """Random explorations of every configuration and action, tried without sensor noise;
     also returns each trial's uniform draws [N, 4]."""
@@ -57,7 +52,7 @@ def _dataset(sim: Simulator, seed: int) -> tuple[Dataset, np.ndarray]:
             points = np.array([p for p, _ in tried])
             angles = np.array([t for _, t in tried])
             u = rng.random((N_PER_GROUP, N_UNIFORM))
-            batch = sim.try_batch(c, a, poses, points, angles, _noise(u))
+            batch = sim.try_batch(c, a, poses, points, angles, TrialNoise.noise_free(u))
             images += [sim.render(obj, p, None) for p in poses]
             config += [c] * N_PER_GROUP
             action += [a] * N_PER_GROUP
@@ -139,7 +134,7 @@ def test_flipped_episodes_match_mirrored_scenes(profile: str) -> None:
                 np.stack([p for p, _ in pose_pt]),
                 np.stack([q for _, q in pose_pt]),
                 angle,
-                _noise(uniforms[samples]),
+                TrialNoise.noise_free(uniforms[samples]),
             )
             labels = affordance_labels(np.full(len(samples), action), trial.outcome)[:, j_shown]
             # labels exactly: the query's, and every support's colour

@@ -47,13 +47,7 @@ def success_probability(
             rows = np.flatnonzero((config == c) & (action == a))
             at = index[rows]
             reps = np.repeat(np.arange(rows.size), n_draws)
-            noise = TrialNoise.zeros(reps.size)
-            noise = TrialNoise(
-                uniform=rng.random((reps.size, N_UNIFORM)),
-                ft=noise.ft,
-                tactile=noise.tactile,
-                drift=noise.drift,
-            )
+            noise = TrialNoise.noise_free(rng.random((reps.size, N_UNIFORM)))
             batch = sim.try_batch(
                 int(c),
                 int(a),

@@ -80,6 +80,12 @@ class TrialNoise:
         )
 
     @staticmethod
+    def noise_free(uniform: np.ndarray) -> TrialNoise:
+        """The trials' friction and force draws ``uniform`` [n, 4], without sensor noise."""
+        z = TrialNoise.zeros(uniform.shape[0])
+        return TrialNoise(uniform=np.asarray(uniform), ft=z.ft, tactile=z.tactile, drift=z.drift)
+
+    @staticmethod
     def concat(parts: list[TrialNoise]) -> TrialNoise:
         return TrialNoise(
             uniform=np.concatenate([p.uniform for p in parts]),
