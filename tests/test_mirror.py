@@ -175,3 +175,29 @@ def test_tactile_episodes_are_never_flipped() -> None:
     ep = EpisodeDataset(ds, index, k=2, modality="ft", stats=stats, augment=True)
     share = np.mean([any(ep.flips(i)) for i in range(len(ep))])
     assert 0.6 < share < 0.9  # 3 of 4 flip draws flip something
+
+
+def test_rotational_episodes_are_mirrored_only_into_selected_affordances() -> None:
+    """One mirror turns a push_cw episode into a push_ccw one: a part asked for push_cw alone
+    (a one-affordance model, such as the baseline) gets no single flips of it, only half turns,
+    while a part asked for both rotations gets single flips of each."""
+    sim = Simulator("sim-vtgp")
+    ds, _ = _dataset(sim, seed=4)
+    index = np.arange(ds.n_samples)
+    stats = TouchStats.fit(ds, index, "ft")
+
+    def flip_kinds(affordances: list[str]) -> tuple[float, float]:
+        ep = EpisodeDataset(
+            ds, index, k=2, modality="ft", stats=stats, affordances=affordances, augment=True
+        )
+        flips = np.array([ep.flips(i) for i in range(len(ep))])
+        return float(np.mean(flips[:, 0] ^ flips[:, 1])), float(np.mean(flips.all(axis=1)))
+
+    for alone in ("push_cw", "push_ccw"):
+        single, half_turn = flip_kinds([alone])
+        assert single == 0.0
+        assert 0.1 < half_turn < 0.4  # 1 in 4 draws
+    single, _ = flip_kinds(["push_cw", "push_ccw"])
+    assert 0.3 < single < 0.7  # 2 in 4 draws
+    single, _ = flip_kinds(["push_translate"])  # the mirror keeps a translation a translation
+    assert 0.3 < single < 0.7

@@ -31,7 +31,9 @@ vertical one. The disk is drawn before the flip; because the disk is symmetric a
 this equals drawing it at the flipped point. A mirror of the scene also
 
 * turns clockwise into counter-clockwise: after one flip (not two) a ``push_cw`` episode is a
-  ``push_ccw`` episode with the same labels, and the other way round;
+  ``push_ccw`` episode with the same labels, and the other way round, so such an episode is
+  mirrored only where the other rotation is among the selected affordances (a model of
+  ``push_cw`` alone, as the baseline is, would otherwise learn ccw labels as cw ones);
 * mirrors the wrist F/T in the tool frame (x along the closing axis or push direction, z down):
   ``(Fx, -Fy, Fz, -Tx, Ty, -Tz)`` (:data:`FT_MIRROR`). Where the dataset closes every grasp along
   one fixed axis (:func:`vtdata.protocol.closing_axis`) and the mirror reverses that axis, the
@@ -557,10 +559,9 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         self._colours = np.array([NEGATIVE_RGB, POSITIVE_RGB], dtype=np.float32)  # by label
 
         self.fixed = episodes is not None
+        self._allowed = np.asarray(_affordance_indices(ds, affordances), dtype=np.int64)
         if episodes is None:
-            self._query, self._aff = _episode_pairs(
-                self._labels, _affordance_indices(ds, affordances)
-            )
+            self._query, self._aff = _episode_pairs(self._labels, list(self._allowed))
             if self._query.size == 0:
                 raise VtError(f"dataset {ds.name!r}: this part has no episodes to draw")
             self._supports = np.zeros((self._query.size, k), dtype=np.int64)
@@ -624,9 +625,14 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             self._flips = rng.random((self._query.size, 2)) < 0.5
             if "tactile" in self.modality:  # not mirrored faithfully (module docstring)
                 self._flips[:] = False
-            elif not single_flips_keep_axis(self._axis):
+            else:
                 single = self._flips[:, 0] ^ self._flips[:, 1]
-                self._flips[single & self._grasp[self._query]] = False
+                # A mirror turns a cw episode into a ccw one: only where that one was asked for
+                # (a one-affordance model is never shown the other affordance's labels).
+                off = ~np.isin(MIRRORED_AFFORDANCE[self._aff], self._allowed)
+                if not single_flips_keep_axis(self._axis):
+                    off |= self._grasp[self._query]
+                self._flips[single & off] = False
         else:
             self._flips[:] = False
 
