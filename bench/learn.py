@@ -45,7 +45,7 @@ from vtdata.sim import simulate
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
 from vtmodels import reference
-from vtmodels.agn import pixel_auroc
+from vtmodels.agn import pixel_auroc, table_margin
 from vtmodels.metrics import auroc
 from vtmodels.predict import predict_scores
 from vtmodels.train import (
@@ -133,6 +133,7 @@ def run_curve(
         affordances=affordances,
         augment=not args.no_augment,
         seed=0,
+        table_margin=table_margin(config),
     )
     episodes = make_eval_episodes(ds, test_index, k=K, affordances=affordances, seed=0)
     test_set = EpisodeDataset(

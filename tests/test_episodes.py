@@ -30,6 +30,7 @@ from vtdata.episodes import (
     touch_vectors,
 )
 from vtdata.errors import VtError
+from vtdata.segment import table_masks
 from vtdata.sim import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
@@ -255,6 +256,22 @@ def test_own_mask_is_used_and_flipped() -> None:
         if np.isclose(qp[1], 87 - y):
             want = want[:, ::-1, :]
         assert np.array_equal(item["support_mask"].numpy(), want)
+
+
+def test_query_table_is_the_flipped_query_images_table() -> None:
+    """With ``table_margin`` each episode carries its query image's plain table, flipped with
+    the image: the same as segmenting the flipped image itself."""
+    ds = simulate("sim-vtgp", seed=3, scale=0.05)
+    part = np.arange(ds.n_samples)
+    stats = TouchStats.fit(ds, part, "ft")
+    ep = EpisodeDataset(ds, part, k=2, modality="ft", stats=stats, augment=True, table_margin=3)
+    plain = EpisodeDataset(ds, part, k=2, modality="ft", stats=stats, augment=True)
+    batch = ep.assemble(np.arange(64))
+    assert "query_table" not in plain.assemble(np.arange(4))
+    shown = np.round(batch["query_image"].transpose(0, 2, 3, 1) * 255).astype(np.uint8)
+    assert np.array_equal(batch["query_table"] > 0, table_masks(shown, 3))
+    assert any(any(ep.flips(i)) for i in range(64))
+    assert 0.5 < batch["query_table"].mean() < 0.95  # the object and its margin are left out
 
 
 def test_flip_helpers_by_hand() -> None:

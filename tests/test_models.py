@@ -151,6 +151,27 @@ def test_loss_matches_an_independent_computation() -> None:
     assert metrics["bce"] == pytest.approx(bce, rel=1e-5)
 
 
+@pytest.mark.parametrize("name", ["agn-t", "baseline"])
+def test_table_term_matches_an_independent_computation(name: str) -> None:
+    """With ``table_weight`` w the loss gains w times the mean of -log(1 - M) over the batch's
+    table pixels; without ``query_table`` in the batch, or at w = 0, it is the paper's loss."""
+    model = build_tiny(name, table_weight=0.4)
+    batch = make_batch(b=2, k=3, seed=5, touch_dim=model.config.touch_dim)
+    with torch.no_grad():
+        plain, _ = model.loss(batch)
+        table = np.zeros((2, 88, 88), dtype=np.float32)
+        table[0, :10] = 1.0  # the first ten rows of one image, a column of the other
+        table[1, :, 80:] = 1.0
+        batch["query_table"] = torch.from_numpy(table)
+        loss, metrics = model.loss(batch)
+        m = model(batch)["map"][:, 0].double().numpy()
+    expected = -np.log(1 - m[table > 0]).mean()
+    assert metrics["table_bce"] == pytest.approx(expected, rel=1e-4)
+    assert float(loss) == pytest.approx(float(plain) + 0.4 * expected, rel=1e-4)
+    with torch.no_grad():
+        assert float(build_tiny(name).loss(batch)[0]) == pytest.approx(float(plain), rel=1e-6)
+
+
 def test_masks_in_the_batch_factory_are_the_papers_disks() -> None:
     b = make_batch(b=1, k=1)
     area = float(b["support_mask"].sum())

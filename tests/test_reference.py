@@ -12,6 +12,7 @@ from sklearn.metrics import roc_auc_score
 from tests.conftest import run_vt
 from vtdata import schema as S
 from vtdata.episodes import EpisodeList
+from vtdata.segment import table_masks
 from vtdata.sim.simulate import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict, write_splits
 from vtdata.store import Dataset, affordance_labels, file_sha256, write_dataset
@@ -32,6 +33,18 @@ def test_object_centroid_ignores_the_shadow() -> None:
     img[20:50, 10:26] = (40, 150, 70)  # the object: rows 20..49, columns 10..25
     centre = object_centroid(np.clip(img, 0, 255).astype(np.uint8))
     assert centre.tolist() == pytest.approx([17.5, 34.5])
+
+
+def test_table_masks_by_hand() -> None:
+    table = np.array([178, 172, 160], dtype=np.float64)
+    img = np.tile(table, (2, 88, 88, 1))
+    img[0, 20:50, 10:26] = (40, 150, 70)  # rows 20..49, columns 10..25
+    img[1, 30:34, 40:44] = (200, 40, 40)
+    got = table_masks(img.astype(np.uint8), margin_px=2)
+    expected = np.ones((2, 88, 88), dtype=bool)
+    expected[0, 18:52, 8:28] = False  # the object and two pixels around it, corners included
+    expected[1, 28:36, 38:46] = False
+    assert np.array_equal(got, expected)
 
 
 def test_centroid_rule_by_hand() -> None:

@@ -76,6 +76,7 @@ from vtdata import schema as S
 from vtdata.atomic import write_text_atomic
 from vtdata.errors import VtError
 from vtdata.protocol import closing_axis
+from vtdata.segment import table_masks
 from vtdata.splits import canonical_json
 from vtdata.store import Dataset, affordance_labels, disk_masks, exploration_masks
 
@@ -501,6 +502,10 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
     support_touch   float32 [K, D]          standardised touch, ``D = TOUCH_DIM[modality]``
     support_label   float32 [K]             1 positive / 0 negative support
     support_angle   float32 [K]             rad, after flips
+    query_table     float32 [H, W]          only with ``table_margin``: 1 on the query image's
+                                            plain table, farther than ``table_margin`` px from
+                                            the object (:func:`vtdata.segment.table_masks`),
+                                            after flips
     ==============  ======================  =====================================================
     """
 
@@ -516,6 +521,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         augment: bool = False,
         seed: int = 0,
         episodes: EpisodeList | None = None,
+        table_margin: int | None = None,
     ) -> None:
         _check_modality(modality)
         if k < 1:
@@ -548,6 +554,9 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         self._mask = exploration_masks(
             points, self.size, None if ds.mask is None else ds.mask[self.index]
         )  # (n, H, W) uint8
+        self._table = (
+            None if table_margin is None else table_masks(ds.image[self.index], table_margin)
+        )  # (n, H, W) bool: plain table around the object, or None
         self._point = points
         self._angle = ds.angle[self.index].astype(np.float32)
         self._grasp = ds.action[self.index] == S.ACTION_GRASP
@@ -673,9 +682,12 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         np.copyto(support_image, colour[..., None, None], where=self._disk[s][:, :, None])
         support_mask = self._mask[s].astype(np.float32)  # (B, K, H, W)
         query_image = self._image[q]  # (B, 3, H, W)
+        arrays = [query_image, support_image, support_mask]
+        if self._table is not None:
+            arrays.append(self._table[q].astype(np.float32))  # (B, H, W)
         for on, axis in ((flip_h, -1), (flip_v, -2)):
             if on.any():
-                for arr in (query_image, support_image, support_mask):
+                for arr in arrays:
                     arr[on] = np.flip(arr[on], axis=axis)
         points = np.concatenate([self._point[q][:, None], self._point[s]], axis=1)  # (B, 1+K, 2)
         points = flip_points(points, flip_h[:, None], flip_v[:, None], self.size)
@@ -690,7 +702,9 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             raw = touch * std + mean
             raw *= ft_flip_signs(odd[:, None], turned[:, 1:])
             touch = ((raw - mean) / std).astype(np.float32)
+        table = {} if self._table is None else {"query_table": arrays[3]}
         return {
+            **table,
             "query_image": query_image,
             "query_point": np.ascontiguousarray(points[:, 0]),
             "query_angle": np.ascontiguousarray(angles[:, 0]),

@@ -94,6 +94,16 @@ entry in :mod:`vtmodels.registry`):
   of kernel taps (no checkerboard pattern); kernel 5 + output_padding 1 is ``upsample_kernel=5``
   (registry entry ``agn-t-k5``). Each ConvTranspose keeps its channels and is followed by ReLU.
 * **lambda.** Not given in the paper; ``attention_weight = 1.0``.
+* **The table around the object** (``table_weight``; 0, eq. 1 exactly, unless a recipe sets
+  it). Eq. 1 supervises the map at the query's point only, and query points always lie on the
+  object, so nothing tells the map what the table affords: after training it is as high there
+  as anywhere (about 0.8 for a trained baseline on sim-vtgp, its maximum in an image corner), and
+  the map's maximum, the place a planner would act, is off the object. With ``table_weight`` w
+  the loss gains ``w * mean_j BCE(M_j, 0)`` over the query image's plain-table pixels ``j``:
+  those farther than :data:`TABLE_MARGIN_PX` from the object, which is segmented from the table
+  by colour as for the ``centroid`` reference (:func:`vtdata.segment.table_masks`; the margin
+  keeps the pixels just outside a face, where a push's fingertip touches, out of the term). An
+  empty table affords neither a grasp nor a push, so this adds true labels, not a prior.
 * **Initialisation.** Not given; He (Kaiming) uniform weights for ReLU and zero biases, drawn
   from an explicit ``torch.Generator`` (:func:`init_parameters`).
 * **The query's point** is the nearest pixel, ``(round(y), round(x))`` clamped into the image,
@@ -117,6 +127,7 @@ QUERY_PATHWAYS = ("spatial", "tiled")
 NORMS = ("none", "batch")
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
 UPSAMPLE_KERNELS = (5, 6)  # kernel + output_padding = 6 doubles the size at stride 2, padding 2
+TABLE_MARGIN_PX = 3  # table pixels this close to the object are not supervised (pushes touch it)
 
 Batch = dict[str, torch.Tensor]
 
@@ -135,6 +146,7 @@ class AGNConfig:
     channel_reduction: str = "conv1x1"  # 192 -> 64 before the USB: conv1x1 | interpolate
     upsample_kernel: int = 6  # ConvTranspose kernel: 6 (output_padding 0) or 5 (output_padding 1)
     attention_weight: float = 1.0  # lambda in the loss
+    table_weight: float = 0.0  # weight of the plain-table term of the loss; 0 is eq. 1 exactly
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
@@ -359,6 +371,19 @@ def pixel_auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
     return (rank_sum - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg)
 
 
+def table_bce(logits: torch.Tensor, batch: Batch) -> torch.Tensor:
+    """Mean BCE of the map against failure over the query images' plain-table pixels
+    (``query_table``, :class:`vtdata.episodes.EpisodeDataset` with ``table_margin``), fp32."""
+    table = batch["query_table"].float()[:, None]  # (B, 1, H, W)
+    return (F.softplus(logits.float()) * table).sum() / table.sum().clamp(min=1.0)
+
+
+def table_margin(config: object) -> int | None:
+    """The ``table_margin`` an :class:`~vtdata.episodes.EpisodeDataset` needs for a model of
+    ``config``: :data:`TABLE_MARGIN_PX` where its loss has the plain-table term, else None."""
+    return TABLE_MARGIN_PX if getattr(config, "table_weight", 0.0) > 0 else None
+
+
 def init_parameters(module: nn.Module, generator: torch.Generator) -> None:
     """He initialisation for ReLU networks, drawn from ``generator``: every conv and linear weight
     uniform in ``+-sqrt(6 / fan_in)`` (``kaiming_uniform_``, ``nonlinearity="relu"``), biases 0.
@@ -464,7 +489,12 @@ class AGN(nn.Module):
         mask = batch["support_mask"].float()  # (B, K, 88, 88)
         attention_mse = ((out["attention"] - mask) ** 2).mean(dim=(2, 3)).sum(1).mean()
         loss = bce + self.config.attention_weight * attention_mse
-        metrics = {"loss": loss.item(), "bce": bce.item(), "attention_mse": attention_mse.item()}
+        metrics = {"bce": bce.item(), "attention_mse": attention_mse.item()}
+        if self.config.table_weight and "query_table" in batch:
+            table = table_bce(out["logit"], batch)
+            loss = loss + self.config.table_weight * table
+            metrics["table_bce"] = table.item()
+        metrics["loss"] = loss.item()
         if not self.training:  # evaluation: does the attention map find the exploration disk?
             metrics["attention_auroc"] = pixel_auroc(out["attention"], mask)
         return loss, metrics

@@ -14,7 +14,7 @@ channel reduction and USB), so that a difference in score is the difference the 
     positive mean, negative mean --> 2 x (B,64), tiled
     concat (B,192,11,11) --conv1x1--> (B,64,11,11) --USB--> (B,1,88,88) --sigmoid--> M
 
-    L = BCE(M(p_q), t)
+    L = BCE(M(p_q), t)   (+ the plain-table term of vtmodels.agn where a recipe sets it)
 
 Without the affordance input the network answers one affordance: it is trained and scored on
 episodes of ``config.affordance`` only ("one affordance at a time"). Vision + F/T is the
@@ -48,6 +48,7 @@ from vtmodels.agn import (
     normalisation,
     point_bce,
     query_fc,
+    table_bce,
     tile,
 )
 
@@ -63,6 +64,7 @@ class BaselineConfig:
     conv_channels: tuple[int, int] = (16, 32)
     feature_dim: int = 64
     upsample_kernel: int = 6
+    table_weight: float = 0.0  # as AGNConfig.table_weight
 
     def __post_init__(self) -> None:
         if self.affordance not in AFFORDANCES:
@@ -131,4 +133,10 @@ class Baseline(nn.Module):
         self, out: dict[str, torch.Tensor], batch: Batch
     ) -> tuple[torch.Tensor, dict[str, float]]:
         bce = point_bce(out["logit"], batch)
-        return bce, {"loss": bce.item(), "bce": bce.item()}
+        loss, metrics = bce, {"bce": bce.item()}
+        if self.config.table_weight and "query_table" in batch:
+            table = table_bce(out["logit"], batch)
+            loss = loss + self.config.table_weight * table
+            metrics["table_bce"] = table.item()
+        metrics["loss"] = loss.item()
+        return loss, metrics

@@ -27,7 +27,6 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 
@@ -35,6 +34,7 @@ from vtdata import __version__
 from vtdata import schema as S
 from vtdata.episodes import EpisodeList
 from vtdata.errors import VtError
+from vtdata.segment import object_mask
 from vtdata.sim.oracle import success_probability
 from vtdata.sim.simulator import Simulator
 from vtdata.splits import Splits
@@ -50,29 +50,6 @@ from vtmodels.results import (
 
 REFERENCES = ("chance", "centroid", "oracle")
 REFERENCE_BUDGET = "reference"
-# A pixel is the object's when its colour leaves the table's by more than this (8-bit counts)
-# across the table colour's direction, or is this much brighter than the table; a shadow only
-# darkens the table and passes neither test.
-CHROMA_THRESHOLD = 30.0
-BRIGHTER_RATIO = 1.12
-
-
-def object_mask(image: np.ndarray) -> np.ndarray:
-    """The object's pixels in an RGB image uint8 [H, W, 3], bool [H, W]: the largest connected
-    region that differs from the table colour (the median of the image border)."""
-    img = np.asarray(image, dtype=np.float64)
-    border = np.concatenate([img[0], img[-1], img[:, 0], img[:, -1]])
-    table = np.median(border, axis=0)
-    unit = table / max(np.linalg.norm(table), 1e-9)
-    along = img @ unit  # brightness along the table colour
-    chroma = np.linalg.norm(img - along[..., None] * unit, axis=-1)
-    ratio = along / max(float(np.linalg.norm(table)), 1e-9)
-    mask = (chroma > CHROMA_THRESHOLD) | (ratio > BRIGHTER_RATIO)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    if n <= 1:
-        return mask
-    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    return np.asarray(labels == largest)
 
 
 def object_centroid(image: np.ndarray) -> np.ndarray:

@@ -68,6 +68,7 @@ from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES
 from vtdata.splits import SETTINGS, Splits, load_splits, make_splits, splits_from_dict, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
+from vtmodels.agn import table_margin
 from vtmodels.checkpoint import (
     CHECKPOINTS_DIR,
     epoch_folders,
@@ -537,6 +538,7 @@ def _train(
         affordances=affordances,
         augment=cfg.augment,
         seed=cfg.seed,
+        table_margin=table_margin(config),
     )
     test_loader = _test_loader(ds, test_index, cfg, config.modality, stats, affordances)
 
