@@ -86,8 +86,10 @@ def outcome(code: int, err: str, output: Path | None) -> str:
 
 
 def report(info: str, path: Path) -> list[str]:
-    """``vt info``'s lines without the file's name and sha256 (which damage changes)."""
-    return [ln.replace(str(path), "") for ln in info.splitlines() if not ln.startswith("sha256 ")]
+    """``vt info``'s words without the file's name and sha256 (which damage changes). Words, not
+    lines: the console wraps the first line where the path's length puts it."""
+    lines = [ln for ln in info.replace(str(path), "").splitlines() if not ln.startswith("sha256 ")]
+    return " ".join(lines).split()
 
 
 @pytest.fixture(scope="module", params=["zstd", "none"])
