@@ -5,7 +5,7 @@ the same network trunk, measured in the same run.
 
 The data is a transitions file logged in the built-in simulator (sim-vtgp, state T: location map,
 position, 96 tactile differences, affordance one-hot; random policy). vt's learner is
-:class:`vtmodels.dqn.DQNLearner` with the default :class:`DQNConfig` (the AGN's 5x5 conv trunk at
+:class:`vtmodels.rl.dqn.DQNLearner` with the default :class:`DQNConfig` (the AGN's 5x5 conv trunk at
 88x88, egocentric maps, three centred branches, Double-DQN target, target network).
 
 d3rlpy is optional and not a vt dependency. When ``import d3rlpy`` works, its ``DoubleDQN`` is
@@ -36,9 +36,9 @@ import torch
 
 def make_file(path: Path, n_poses: int) -> Path:
     from vtdata.sim import Simulator
-    from vtmodels.explore_env import EnvConfig, ExplorationEnv
-    from vtmodels.location import N_REGIONS
-    from vtmodels.transitions import (
+    from vtmodels.rl.explore_env import EnvConfig, ExplorationEnv
+    from vtmodels.rl.location import N_REGIONS
+    from vtmodels.rl.transitions import (
         RandomPolicy,
         episode_starts,
         location_source,
@@ -62,8 +62,8 @@ def make_file(path: Path, n_poses: int) -> Path:
 
 
 def time_vt(path: Path, n_updates: int, input_pool: int) -> tuple[float, int]:
-    from vtmodels.dqn import DQNLearner, DQNTrainConfig, ObservationStats
-    from vtmodels.transitions import load_transitions
+    from vtmodels.rl.dqn import DQNLearner, DQNTrainConfig, ObservationStats
+    from vtmodels.rl.transitions import load_transitions
 
     data = load_transitions(path)
     cfg = data.dqn_config(input_pool=input_pool)
@@ -85,8 +85,8 @@ def time_d3rlpy(path: Path, n_updates: int, input_pool: int) -> tuple[float, int
         from d3rlpy.models.torch import Encoder
     except ImportError as e:
         return f"d3rlpy is not importable here ({e}); see this script's docstring"
-    from vtmodels.dqn import build_network
-    from vtmodels.transitions import d3rlpy_arrays, load_transitions, observation_keys
+    from vtmodels.rl.dqn import build_network
+    from vtmodels.rl.transitions import d3rlpy_arrays, load_transitions, observation_keys
 
     data = load_transitions(path)
     cfg = data.dqn_config(input_pool=input_pool)

@@ -62,7 +62,7 @@ def train_location_cmd(
     """Train the location classifier (AlexNet, untrained weights) on rendered image-position pairs
     labelled with the object's regions (background, end, straight, corner, junction, cross), and
     report its accuracy on held-out poses and held-out objects."""
-    from vtmodels.location import LocationConfig, LocationTrainConfig, train_location_from_file
+    from vtmodels.rl.location import LocationConfig, LocationTrainConfig, train_location_from_file
 
     _threads(threads)
     cfg = LocationTrainConfig(
@@ -152,7 +152,7 @@ def transitions_cmd(
     """Roll a behaviour policy in the simulator and log its transitions to HDF5 with d3rlpy /
     D4RL field names (observations, actions, rewards, terminals, timeouts, episode_ids), the
     episodes of the fold's test configurations under mask/test."""
-    from vtmodels.transitions import TransitionsConfig, load_transitions, log_transitions
+    from vtmodels.rl.transitions import TransitionsConfig, load_transitions, log_transitions
 
     _threads(threads)
     cfg = TransitionsConfig(
@@ -214,8 +214,8 @@ def train_dqn_cmd(
     """Train the three-branch DQN (Q = Q_s + Q_md + Q_ms, Double-DQN target, target network)
     offline from a transitions file; prints held-out TD error, initial-state value and action
     match per epoch."""
-    from vtmodels.dqn import DQNTrainConfig, load_dqn, train_dqn
-    from vtmodels.transitions import load_transitions
+    from vtmodels.rl.dqn import DQNTrainConfig, load_dqn, train_dqn
+    from vtmodels.rl.transitions import load_transitions
 
     _threads(threads)
     cfg = DQNTrainConfig(
@@ -311,7 +311,7 @@ def eval_policy_cmd(
     T+RL / AGN+RL / AGN-T+RL: the DQN's move) after e explorations, on the same test
     configurations, poses and explorations for all; writes policy_results.json and
     policy_leaderboard.csv (metric success_rate) beside the paper's Table IV."""
-    from vtmodels.policy_eval import REPORTED_TABLE_IV, PolicyEvalConfig, eval_policy
+    from vtmodels.rl.policy_eval import REPORTED_TABLE_IV, PolicyEvalConfig, eval_policy
 
     _threads(threads)
     cfg = PolicyEvalConfig(

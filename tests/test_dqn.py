@@ -17,7 +17,7 @@ import torch
 
 from tests.test_transitions import FakeSimulator, write_log
 from vtdata.errors import VtError
-from vtmodels.dqn import (
+from vtmodels.rl.dqn import (
     BranchQ,
     DQNConfig,
     DQNTrainConfig,
@@ -26,7 +26,7 @@ from vtmodels.dqn import (
     td_target,
     train_dqn,
 )
-from vtmodels.explore_env import (
+from vtmodels.rl.explore_env import (
     DIRECTION_VECTORS,
     DIRECTIONS,
     N_ACTIONS,
@@ -40,7 +40,7 @@ from vtmodels.explore_env import (
     split_joint_index,
     success_reward,
 )
-from vtmodels.transitions import (
+from vtmodels.rl.transitions import (
     RandomPolicy,
     episode_starts,
     load_transitions,
@@ -252,7 +252,7 @@ def random_versus_offline_dqn(
     """Log ``n_poses`` random-policy grasp episodes per configuration, train the tiny DQN offline
     from the file, and return the success rates within the budget (random, DQN) over fresh
     episodes (20 new poses per configuration), with the run's checkpoint.json."""
-    from vtmodels.transitions import write_transitions
+    from vtmodels.rl.transitions import write_transitions
 
     starts = episode_starts(sim.config_names, sim.sample_pose, ["grasp"], n_poses, [1], seed=0)
     log = roll_transitions(env, starts, RandomPolicy())
@@ -301,7 +301,7 @@ def test_offline_dqn_beats_random_in_the_built_in_simulator(
     (measured with the fixed closing axis: 37.3 % against 24.0 %, 3.6 standard errors, from 40
     logged poses per configuration; 20 poses were too few: 26.7 % against 24.0 %)."""
     from vtdata.sim import Simulator
-    from vtmodels.transitions import location_source
+    from vtmodels.rl.transitions import location_source
 
     sim = Simulator("sim-vtgp")
     env = ExplorationEnv(

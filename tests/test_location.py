@@ -12,7 +12,7 @@ import torch
 from tests.test_dqn import one_thread  # noqa: F401  (fixture)
 from tests.test_transitions import FakeSimulator
 from vtdata.errors import VtError
-from vtmodels.location import (
+from vtmodels.rl.location import (
     REGIONS,
     LocationConfig,
     LocationTrainConfig,
@@ -100,7 +100,7 @@ def test_turned_mirrored_and_zoomed_crops_by_hand() -> None:
 
 
 def test_shuffled_channels_are_each_crops_own_channels_in_every_order() -> None:
-    from vtmodels.location import shuffle_channels
+    from vtmodels.rl.location import shuffle_channels
 
     crops = torch.rand(600, 3, 4, 4)
     out = shuffle_channels(crops, np.random.default_rng(0))
@@ -128,7 +128,7 @@ class LongBar(FakeSimulator):
 
 @pytest.mark.parametrize("balance", [False, True])
 def test_pairs_sample_the_object_its_rim_and_the_image(balance: bool) -> None:
-    from vtmodels.location import make_location_samples
+    from vtmodels.rl.location import make_location_samples
 
     sim = LongBar()
     rng = np.random.default_rng(0)
@@ -256,7 +256,7 @@ def test_bad_inputs(tmp_path: Path) -> None:
 
 
 def test_region_iou_and_mean_iou_by_hand() -> None:
-    from vtmodels.location import mean_iou, region_iou
+    from vtmodels.rl.location import mean_iou, region_iou
 
     # truth rows, predicted columns; regions background, end, straight (others absent)
     conf = np.zeros((6, 6), dtype=np.int64)

@@ -16,20 +16,20 @@ from typer.testing import CliRunner
 
 from tests.test_transitions import FakeSimulator
 from vtdata.errors import VtError
-from vtmodels.explore_env import (
+from vtmodels.rl.explore_env import (
     EnvConfig,
     EpisodeStart,
     ExplorationEnv,
     map_argmax,
     oracle_location_map,
 )
-from vtmodels.policy_eval import (
+from vtmodels.rl.policy_eval import (
     METRIC_SUCCESS,
     PolicyRuns,
     leaderboard_rows,
     success_metrics,
 )
-from vtmodels.transitions import episode_starts
+from vtmodels.rl.transitions import episode_starts
 
 
 def test_success_metrics_by_hand() -> None:
@@ -210,7 +210,7 @@ def test_eval_policy_end_to_end(tmp_path: Path) -> None:
         )
         assert r.exit_code == 0, r.output
     # What vt transitions wrote opens with plain h5py in d3rlpy's MDPDataset layout.
-    from vtmodels.transitions import d3rlpy_arrays
+    from vtmodels.rl.transitions import d3rlpy_arrays
 
     kw = d3rlpy_arrays(tmp_path / "agn-t.h5")
     n = kw["actions"].shape[0]

@@ -12,7 +12,7 @@ import pytest
 
 from vtdata import schema as S
 from vtdata.errors import VtDataError, VtError
-from vtmodels.explore_env import (
+from vtmodels.rl.explore_env import (
     N_ACTIONS,
     EnvConfig,
     EpisodeStart,
@@ -22,7 +22,7 @@ from vtmodels.explore_env import (
     oracle_location_map,
     reward,
 )
-from vtmodels.transitions import (
+from vtmodels.rl.transitions import (
     MapGreedyPolicy,
     RandomPolicy,
     d3rlpy_arrays,
@@ -152,7 +152,7 @@ def test_move_and_reward_in_the_environment() -> None:
     # Cell 0 spans columns 24..33, cell 3 columns 54..63; rows 39..48. Start in cell 1 (x = 38).
     start_point = np.array([38.0, 44.0], dtype=np.float32)
     first = sim.try_action("bar/w3", pose, 0, start_point, 0.0, np.random.default_rng(0))
-    from vtmodels.explore_env import Exploration
+    from vtmodels.rl.explore_env import Exploration
 
     expl = Exploration(start_point, 0.0, 0, first.outcome, first.ft, first.tactile, False)
     obs = env.reset(EpisodeStart("bar/w3", pose, "grasp", seed=1), explorations=[expl])
@@ -201,7 +201,7 @@ def test_agn_state_requires_a_map_and_tactile_state_rejects_nan() -> None:
     sim = FakeSimulator()
     with pytest.raises(VtError, match="affordance model"):
         ExplorationEnv(sim, "agn-t", oracle_location_map(sim))
-    from vtmodels.explore_env import Exploration, touch_vector
+    from vtmodels.rl.explore_env import Exploration, touch_vector
 
     nan = Exploration(
         np.zeros(2, np.float32),

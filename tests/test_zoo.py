@@ -14,10 +14,10 @@ from vtcli.app import main
 
 from tests.test_metrics import build_result
 from vtmodels import zoo
-from vtmodels.explore_env import STATES
-from vtmodels.policy_eval import success_metrics, write_policy_results
 from vtmodels.registry import MODELS, config_to_dict
 from vtmodels.results import result_file_name, write_result
+from vtmodels.rl.explore_env import STATES
+from vtmodels.rl.policy_eval import success_metrics, write_policy_results
 
 
 def expected_names() -> set[str]:

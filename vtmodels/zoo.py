@@ -7,8 +7,8 @@ what the paper reported for it, and what the best local runs measured.
 One source of truth for each part:
 
 * **names and configs** come from the registries: :data:`vtmodels.registry.MODELS` (the
-  affordance models), :data:`vtmodels.location.MODEL_NAME` with :class:`LocationConfig`, and one
-  offline DQN per state of :data:`vtmodels.explore_env.STATES` (``dqn-t``, ``dqn-agn``,
+  affordance models), :data:`vtmodels.rl.location.MODEL_NAME` with :class:`LocationConfig`, and one
+  offline DQN per state of :data:`vtmodels.rl.explore_env.STATES` (``dqn-t``, ``dqn-agn``,
   ``dqn-agn-t``: T+RL, AGN+RL, AGN-T+RL) with the :class:`DQNConfig` that state implies. A model
   without a registry entry is never listed; :func:`unlisted_models` names registered models that
   lack a recipe (a test keeps it empty);
@@ -17,7 +17,7 @@ One source of truth for each part:
   names the one ``vt train`` uses by default (``training_recipe``) and says in its ``train``
   line what it is and how to get the paper's;
 * **the paper's figures** are :func:`vtmodels.leaderboard.reported_rows` (AUROC, Tables I-III)
-  and the Table IV success rates of :mod:`vtmodels.policy_eval`, matched on the recipe's names
+  and the Table IV success rates of :mod:`vtmodels.rl.policy_eval`, matched on the recipe's names
   in those rows (:func:`board_names`: ``dqn-agn-t`` is the paper's AGN-T+RL, ``agn-t+rl``);
 * **local results** are the results files written by :mod:`vtmodels.results` under a folder,
   folded over folds by :func:`vtmodels.leaderboard.rows_from_results`, and the
@@ -42,14 +42,15 @@ from typing import Any
 import pandas as pd
 
 from vtdata.errors import VtError
-from vtmodels import explore_env, leaderboard, policy_eval
+from vtmodels import leaderboard
 from vtmodels.catalogue import DESCRIPTIONS
-from vtmodels.dqn import DQNConfig
-from vtmodels.location import MODEL_NAME as LOCATION_MODEL
-from vtmodels.location import LocationConfig
 from vtmodels.recipes import DEFAULT_RECIPE, RECIPES
 from vtmodels.registry import MODELS, config_to_dict
 from vtmodels.results import VtResultsError, find_results, load_result
+from vtmodels.rl import explore_env, policy_eval
+from vtmodels.rl.dqn import DQNConfig
+from vtmodels.rl.location import MODEL_NAME as LOCATION_MODEL
+from vtmodels.rl.location import LocationConfig
 
 PAPER = (
     'Liang, Fang, Acar, Toh, Sun, Xu, Wu: "Visuo-Tactile Manipulation Planning Using '
@@ -83,7 +84,7 @@ LOCAL_COLUMNS = (
     "timestamp_utc",
 )
 _GROUP = ("dataset", "setting", "affordance", "k", "metric")
-POLICY_RESULTS_FILE = "policy_results.json"  # what vt eval-policy writes (vtmodels.policy_eval)
+POLICY_RESULTS_FILE = "policy_results.json"  # what vt eval-policy writes (vtmodels.rl.policy_eval)
 
 
 @dataclass(frozen=True)
@@ -283,7 +284,8 @@ def recipe(name: str) -> Recipe:
 
 def board_names(name: str) -> set[str]:
     """The names recipe ``name`` has in leaderboard rows: its own, and its framework name in the
-    success-rate rows (:data:`vtmodels.policy_eval.RUN_FOLDERS`: ``dqn-agn-t`` is ``agn-t+rl``)."""
+    success-rate rows (:data:`vtmodels.rl.policy_eval.RUN_FOLDERS`: ``dqn-agn-t`` is
+    ``agn-t+rl``)."""
     return {name} | {fw for fw, folder in policy_eval.RUN_FOLDERS.items() if folder == name}
 
 

@@ -157,7 +157,7 @@ class Exploration:
 
 
 # An affordance map source: (query image uint8 [88,88,3], explorations, affordance) -> [88,88] in
-# [0, 1]. The AGN / AGN-T / baseline checkpoints provide one (vtmodels.policy_eval).
+# [0, 1]. The AGN / AGN-T / baseline checkpoints provide one (vtmodels.rl.policy_eval).
 AffordanceMapFn = Callable[[np.ndarray, Sequence[Exploration], str], np.ndarray]
 # A location map source: (image uint8 [88,88,3], object name, pose) -> uint8 [88,88] region labels.
 LocationMapFn = Callable[[np.ndarray, str, np.ndarray], np.ndarray]

@@ -55,7 +55,7 @@ import torch
 from vtdata import schema as S
 from vtdata.atomic import atomic_path
 from vtdata.errors import VtDataError, VtError
-from vtmodels.explore_env import (
+from vtmodels.rl.explore_env import (
     DIRECTIONS,
     N_ACTIONS,
     N_STEP_SIZES,
@@ -381,7 +381,7 @@ class Transitions:
 
     def batch(self, rows: np.ndarray) -> dict[str, Any]:
         """Rows as tensors: observations / next_observations dicts, direction, step, rewards,
-        terminals (what :meth:`vtmodels.dqn.DQNLearner.loss` takes)."""
+        terminals (what :meth:`vtmodels.rl.dqn.DQNLearner.loss` takes)."""
         rows = np.asarray(rows, dtype=np.int64)
         direction, step = split_joint_index(self.actions[rows])
         return {
@@ -396,8 +396,8 @@ class Transitions:
         }
 
     def dqn_config(self, **overrides: Any) -> Any:
-        """The default :class:`vtmodels.dqn.DQNConfig` for this file's state."""
-        from vtmodels.dqn import DQNConfig
+        """The default :class:`vtmodels.rl.dqn.DQNConfig` for this file's state."""
+        from vtmodels.rl.dqn import DQNConfig
 
         base: dict[str, Any] = dict(
             has_affordance_map="affordance_map" in self.observations,
@@ -556,9 +556,9 @@ def simulator_of(ds: Any) -> Any:
 
 def location_source(sim: Any, spec: Mapping[str, Any]) -> Any:
     """The location-map function a provenance ``spec`` names: ``{"kind": "oracle"}`` (the
-    simulator's regions, :class:`vtmodels.location.RegionLabeler`) or ``{"kind": "classifier",
-    "run": RUN/, "grid_px": g}`` (a trained :mod:`vtmodels.location` classifier)."""
-    from vtmodels.location import ClassifierLocationMap, RegionLabeler, load_location
+    simulator's regions, :class:`vtmodels.rl.location.RegionLabeler`) or ``{"kind": "classifier",
+    "run": RUN/, "grid_px": g}`` (a trained :mod:`vtmodels.rl.location` classifier)."""
+    from vtmodels.rl.location import ClassifierLocationMap, RegionLabeler, load_location
 
     kind = spec.get("kind")
     if kind == "oracle":
@@ -574,7 +574,7 @@ def location_spec(location_model: str | os.PathLike[str] | None, grid_px: int) -
     """Provenance of the location map: the simulator's regions, or a classifier run."""
     if location_model is None:
         return {"kind": "oracle"}
-    from vtmodels.location import load_location
+    from vtmodels.rl.location import load_location
 
     _, meta = load_location(Path(location_model))  # fails early on a bad folder
     return {
@@ -644,7 +644,7 @@ def held_out_configs(
 def affordance_source(state: str, run: str | os.PathLike[str] | None) -> Any:
     """The affordance-map source of a state kind: None for ``t``; else the checkpoint at
     ``run``, whose modality must match the state (``agn``: no tactile, ``agn-t``: tactile)."""
-    from vtmodels.explore_env import ModelAffordanceMap
+    from vtmodels.rl.explore_env import ModelAffordanceMap
 
     if state == "t":
         if run is not None:
@@ -688,7 +688,7 @@ class TransitionsConfig:
 
 def dqn_greedy(run: str | os.PathLike[str]) -> Callable[[Mapping[str, np.ndarray], Any], int]:
     """The greedy policy of a trained DQN run as a behaviour-policy callable."""
-    from vtmodels.dqn import load_dqn
+    from vtmodels.rl.dqn import load_dqn
 
     learner, _ = load_dqn(Path(run))
     return lambda obs, rng: int(learner.act(stack_observations([obs]))[0])
@@ -711,7 +711,7 @@ def log_transitions(
     """Roll a behaviour policy in the simulator of a ``vt simulate`` dataset and write the
     transitions file ``out`` (see the module docstring). Returns ``out``."""
     from vtdata.store import file_sha256, load_dataset
-    from vtmodels.explore_env import ENV_AFFORDANCES
+    from vtmodels.rl.explore_env import ENV_AFFORDANCES
 
     if cfg.state not in STATES:
         raise VtError(f"--state {cfg.state!r} is not one of {', '.join(STATES)}")
@@ -778,7 +778,7 @@ def log_transitions(
             "directions": list(DIRECTIONS),
         },
     }
-    from vtmodels.location import N_REGIONS
+    from vtmodels.rl.location import N_REGIONS
 
     return write_transitions(
         log,

@@ -31,8 +31,8 @@ Guez and Silver 2016):
 episode cut off by the exploration budget (``timeouts``) still bootstraps from ``s'``, because the
 state does not contain the remaining budget (Pardo et al. 2018, "Time limits in RL").
 
-The reward (paper eq. 5) and the action space live in :mod:`vtmodels.explore_env`; the logged
-transitions in :mod:`vtmodels.transitions`. Training uses only the logged file (offline).
+The reward (paper eq. 5) and the action space live in :mod:`vtmodels.rl.explore_env`; the logged
+transitions in :mod:`vtmodels.rl.transitions`. Training uses only the logged file (offline).
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ from torch import nn
 from vtdata import schema as S
 from vtdata.atomic import atomic_path, write_text_atomic
 from vtdata.errors import VtError
-from vtmodels.explore_env import N_DIRECTIONS, N_STEP_SIZES, joint_index
+from vtmodels.rl.explore_env import N_DIRECTIONS, N_STEP_SIZES, joint_index
 
 log = logging.getLogger(__name__)
 
@@ -218,7 +218,7 @@ def centre_on(maps: torch.Tensor, position: torch.Tensor) -> torch.Tensor:
 class BranchingQNetwork(nn.Module):
     """Q(s, a) = Q_s + Q_md + Q_ms over one shared feature extractor (paper eq. 3).
 
-    Observations (dict of tensors, as :mod:`vtmodels.transitions` stores them):
+    Observations (dict of tensors, as :mod:`vtmodels.rl.transitions` stores them):
     ``affordance_map`` uint8 [B, 88, 88] (map x 255; only when ``has_affordance_map``),
     ``location_map`` uint8 [B, 88, 88] (region labels, 0 background), ``position`` float32
     [B, 2] px, ``touch`` float32 [B, D] (standardised by :class:`ObservationStats`),
@@ -466,7 +466,7 @@ def _batches(n: int, batch_size: int) -> list[slice]:
 
 def evaluate_offline(learner: DQNLearner, data: Any, index: np.ndarray) -> dict[str, float]:
     """Held-out TD error, initial-state value and action match on the rows ``index`` of a
-    :class:`vtmodels.transitions.Transitions` (see :class:`DQNEpochMetrics`)."""
+    :class:`vtmodels.rl.transitions.Transitions` (see :class:`DQNEpochMetrics`)."""
     index = np.asarray(index, dtype=np.int64)
     if index.size == 0:
         nan = float("nan")
@@ -538,7 +538,7 @@ def train_dqn(
     The run folder holds ``model.safetensors`` + ``checkpoint.json`` (config, observation stats,
     per-epoch metrics, the transitions file's sha256 and provenance).
     """
-    from vtmodels.transitions import load_transitions
+    from vtmodels.rl.transitions import load_transitions
 
     data = load_transitions(transitions_path)
     cfg = config or data.dqn_config()

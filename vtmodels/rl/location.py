@@ -740,7 +740,7 @@ def train_location_from_file(
     """``vt train location``: the simulator of a ``vt simulate`` dataset renders the training
     pairs (:func:`train_location`); the run records the dataset's path and sha256."""
     from vtdata.store import file_sha256, load_dataset
-    from vtmodels.transitions import simulator_of
+    from vtmodels.rl.transitions import simulator_of
 
     ds = load_dataset(dataset)
     sim = simulator_of(ds)
