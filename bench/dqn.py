@@ -5,8 +5,8 @@ the same network trunk, measured in the same run.
 
 The data is a transitions file logged in the built-in simulator (sim-vtgp, state T: location map,
 position, 96 tactile differences, affordance one-hot; random policy). vt's learner is
-:class:`vtmodels.rl.dqn.DQNLearner` with the default :class:`DQNConfig` (the AGN's 5x5 conv trunk at
-88x88, egocentric maps, three centred branches, Double-DQN target, target network).
+:class:`vtmodels.rl.dqn_train.DQNLearner` with the default :class:`DQNConfig` (the AGN's 5x5 conv
+trunk at 88x88, egocentric maps, three centred branches, Double-DQN target, target network).
 
 d3rlpy is optional and not a vt dependency. When ``import d3rlpy`` works, its ``DoubleDQN`` is
 built with an encoder that *is* vt's trunk (``encode`` + CNN + touch MLP + merge, hidden 128),
@@ -38,13 +38,8 @@ def make_file(path: Path, n_poses: int) -> Path:
     from vtdata.sim import Simulator
     from vtmodels.rl.explore_env import EnvConfig, ExplorationEnv
     from vtmodels.rl.location import N_REGIONS
-    from vtmodels.rl.transitions import (
-        RandomPolicy,
-        episode_starts,
-        location_source,
-        roll_transitions,
-        write_transitions,
-    )
+    from vtmodels.rl.rollouts import RandomPolicy, episode_starts, location_source, roll_transitions
+    from vtmodels.rl.transitions import write_transitions
 
     sim = Simulator("sim-vtgp")
     env = ExplorationEnv(sim, "t", location_source(sim, {"kind": "oracle"}), config=EnvConfig())
@@ -62,7 +57,7 @@ def make_file(path: Path, n_poses: int) -> Path:
 
 
 def time_vt(path: Path, n_updates: int, input_pool: int) -> tuple[float, int]:
-    from vtmodels.rl.dqn import DQNLearner, DQNTrainConfig, ObservationStats
+    from vtmodels.rl.dqn_train import DQNLearner, DQNTrainConfig, ObservationStats
     from vtmodels.rl.transitions import load_transitions
 
     data = load_transitions(path)

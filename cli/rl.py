@@ -62,7 +62,8 @@ def train_location_cmd(
     """Train the location classifier (AlexNet, untrained weights) on rendered image-position pairs
     labelled with the object's regions (background, end, straight, corner, junction, cross), and
     report its accuracy on held-out poses and held-out objects."""
-    from vtmodels.rl.location import LocationConfig, LocationTrainConfig, train_location_from_file
+    from vtmodels.rl.location import LocationConfig
+    from vtmodels.rl.location_train import LocationTrainConfig, train_location_from_file
 
     _threads(threads)
     cfg = LocationTrainConfig(
@@ -152,7 +153,8 @@ def transitions_cmd(
     """Roll a behaviour policy in the simulator and log its transitions to HDF5 with d3rlpy /
     D4RL field names (observations, actions, rewards, terminals, timeouts, episode_ids), the
     episodes of the fold's test configurations under mask/test."""
-    from vtmodels.rl.transitions import TransitionsConfig, load_transitions, log_transitions
+    from vtmodels.rl.rollouts import TransitionsConfig, log_transitions
+    from vtmodels.rl.transitions import load_transitions
 
     _threads(threads)
     cfg = TransitionsConfig(
@@ -214,7 +216,7 @@ def train_dqn_cmd(
     """Train the three-branch DQN (Q = Q_s + Q_md + Q_ms, Double-DQN target, target network)
     offline from a transitions file; prints held-out TD error, initial-state value and action
     match per epoch."""
-    from vtmodels.rl.dqn import DQNTrainConfig, load_dqn, train_dqn
+    from vtmodels.rl.dqn_train import DQNTrainConfig, load_dqn, train_dqn
     from vtmodels.rl.transitions import load_transitions
 
     _threads(threads)

@@ -17,15 +17,8 @@ import torch
 
 from tests.test_transitions import FakeSimulator, write_log
 from vtdata.errors import VtError
-from vtmodels.rl.dqn import (
-    BranchQ,
-    DQNConfig,
-    DQNTrainConfig,
-    build_network,
-    load_dqn,
-    td_target,
-    train_dqn,
-)
+from vtmodels.rl.dqn import BranchQ, DQNConfig, build_network, td_target
+from vtmodels.rl.dqn_train import DQNTrainConfig, load_dqn, train_dqn
 from vtmodels.rl.explore_env import (
     DIRECTION_VECTORS,
     DIRECTIONS,
@@ -40,13 +33,8 @@ from vtmodels.rl.explore_env import (
     split_joint_index,
     success_reward,
 )
-from vtmodels.rl.transitions import (
-    RandomPolicy,
-    episode_starts,
-    load_transitions,
-    roll_transitions,
-    stack_observations,
-)
+from vtmodels.rl.rollouts import RandomPolicy, episode_starts, roll_transitions, stack_observations
+from vtmodels.rl.transitions import load_transitions
 
 
 def random_observations(cfg: DQNConfig, n: int, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -301,7 +289,7 @@ def test_offline_dqn_beats_random_in_the_built_in_simulator(
     (measured with the fixed closing axis: 37.3 % against 24.0 %, 3.6 standard errors, from 40
     logged poses per configuration; 20 poses were too few: 26.7 % against 24.0 %)."""
     from vtdata.sim import Simulator
-    from vtmodels.rl.transitions import location_source
+    from vtmodels.rl.rollouts import location_source
 
     sim = Simulator("sim-vtgp")
     env = ExplorationEnv(

@@ -15,15 +15,13 @@ from vtdata.errors import VtError
 from vtmodels.rl.location import (
     REGIONS,
     LocationConfig,
-    LocationTrainConfig,
     RegionLabeler,
     build_classifier,
     cell_region_types,
     centred_crops,
     grid_centres,
-    load_location,
-    train_location,
 )
+from vtmodels.rl.location_train import LocationTrainConfig, load_location, train_location
 
 
 def paint(cells: list[tuple[int, int]], cell_px: int = 10, origin: int = 10) -> np.ndarray:
@@ -100,7 +98,7 @@ def test_turned_mirrored_and_zoomed_crops_by_hand() -> None:
 
 
 def test_shuffled_channels_are_each_crops_own_channels_in_every_order() -> None:
-    from vtmodels.rl.location import shuffle_channels
+    from vtmodels.rl.location_train import shuffle_channels
 
     crops = torch.rand(600, 3, 4, 4)
     out = shuffle_channels(crops, np.random.default_rng(0))
@@ -128,7 +126,7 @@ class LongBar(FakeSimulator):
 
 @pytest.mark.parametrize("balance", [False, True])
 def test_pairs_sample_the_object_its_rim_and_the_image(balance: bool) -> None:
-    from vtmodels.rl.location import make_location_samples
+    from vtmodels.rl.location_train import make_location_samples
 
     sim = LongBar()
     rng = np.random.default_rng(0)
@@ -256,7 +254,7 @@ def test_bad_inputs(tmp_path: Path) -> None:
 
 
 def test_region_iou_and_mean_iou_by_hand() -> None:
-    from vtmodels.rl.location import mean_iou, region_iou
+    from vtmodels.rl.location_train import mean_iou, region_iou
 
     # truth rows, predicted columns; regions background, end, straight (others absent)
     conf = np.zeros((6, 6), dtype=np.int64)

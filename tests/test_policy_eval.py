@@ -29,7 +29,7 @@ from vtmodels.rl.policy_eval import (
     leaderboard_rows,
     success_metrics,
 )
-from vtmodels.rl.transitions import episode_starts
+from vtmodels.rl.rollouts import episode_starts
 
 
 def test_success_metrics_by_hand() -> None:

@@ -22,14 +22,11 @@ from vtmodels.rl.explore_env import (
     oracle_location_map,
     reward,
 )
+from vtmodels.rl.rollouts import MapGreedyPolicy, RandomPolicy, episode_starts, roll_transitions
 from vtmodels.rl.transitions import (
-    MapGreedyPolicy,
-    RandomPolicy,
     d3rlpy_arrays,
-    episode_starts,
     load_transitions,
     observation_keys,
-    roll_transitions,
     write_transitions,
 )
 

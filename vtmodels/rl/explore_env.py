@@ -483,3 +483,11 @@ class ModelAffordanceMap:
         with torch.no_grad():
             out = self.model(batch)["map"]  # (1, 1, 88, 88)
         return out[0, 0].float().cpu().numpy()
+
+
+def simulator_of(ds: Any) -> Any:
+    """The simulator that made a ``vt simulate`` dataset (:meth:`Simulator.from_dataset`: a
+    dataset from another source has none, which is a :class:`VtDataError`)."""
+    from vtdata.sim import Simulator
+
+    return Simulator.from_dataset(ds)

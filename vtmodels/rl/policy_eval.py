@@ -227,7 +227,7 @@ def non_rl_framework(
     object the map is unconstrained and its global maximum often sits in an image corner. Where
     the location map finds no object, the whole map is used.
     """
-    from vtmodels.rl.transitions import location_source
+    from vtmodels.rl.rollouts import location_source
 
     amap = ModelAffordanceMap.from_run(run)
     spec = dict(location_spec or {"kind": "oracle"})
@@ -258,8 +258,8 @@ def non_rl_framework(
 
 def rl_framework(sim: Any, name: str, run: Path, budget: int) -> Framework:
     """The DQN's greedy moves from the last exploration, with the state its transitions used."""
-    from vtmodels.rl.dqn import load_dqn
-    from vtmodels.rl.transitions import affordance_source, location_source, stack_observations
+    from vtmodels.rl.dqn_train import load_dqn
+    from vtmodels.rl.rollouts import affordance_source, location_source, stack_observations
 
     learner, meta = load_dqn(run)
     tprov = meta["transitions"]
@@ -313,7 +313,7 @@ def evaluate_policies(
     config, pose, success, success_within_budget, attempts}`` and ``metrics`` rows
     ``{framework, affordance, explorations, metric, value, std, ddof, n, per_config}``.
     """
-    from vtmodels.rl.transitions import episode_starts
+    from vtmodels.rl.rollouts import episode_starts
 
     unknown = sorted(set(test_configs) - set(sim.config_names))
     if unknown:
@@ -563,7 +563,8 @@ def eval_policy(
     from vtdata import __version__
     from vtdata.store import file_sha256, load_dataset
     from vtmodels.results import git_commit, utc_now
-    from vtmodels.rl.transitions import held_out_configs, simulator_of
+    from vtmodels.rl.explore_env import simulator_of
+    from vtmodels.rl.rollouts import held_out_configs
 
     runs = PolicyRuns.from_folder(run_root)
     ds = load_dataset(dataset)

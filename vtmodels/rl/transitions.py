@@ -1,5 +1,5 @@
-"""Logged transitions of the exploration environment: rollouts of a behaviour policy and the HDF5
-file the offline DQN trains from.
+"""The transitions file: the HDF5 file of logged steps the offline DQN trains from (written from
+the rollouts of :mod:`vtmodels.rl.rollouts`), its rows in memory, and its reader.
 
 File layout (``vt_transitions = 1``), one row per step, field names as d3rlpy's ``MDPDataset``
 and D4RL / Minari use them, so the data moves to those libraries with plain h5py reads::
@@ -43,10 +43,10 @@ from __future__ import annotations
 import json
 import logging
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import h5py
 import numpy as np
@@ -58,22 +58,16 @@ from vtdata.errors import VtDataError, VtError
 from vtmodels.rl.explore_env import (
     DIRECTIONS,
     N_ACTIONS,
-    N_STEP_SIZES,
     STATES,
     STEP_SIZES_PX,
     TOUCH_DIMS,
-    EnvConfig,
     EpisodeStart,
-    ExplorationEnv,
-    landing_points,
-    map_value_at,
     split_joint_index,
 )
 
 log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
-POLICIES = ("random", "eps-greedy")
 _STR = h5py.string_dtype("utf-8")
 
 
@@ -93,68 +87,6 @@ def observation_spec(state: str) -> dict[str, tuple[tuple[int, ...], str]]:
         "affordance": ((len(S.AFFORDANCES),), "float32"),
     }
     return {k: spec[k] for k in observation_keys(state)}
-
-
-# --------------------------------------------------------------------------------------------
-# Behaviour policies
-
-
-class BehaviourPolicy(Protocol):
-    name: str
-
-    def __call__(self, obs: Mapping[str, np.ndarray], rng: np.random.Generator) -> int: ...
-
-
-class RandomPolicy:
-    """Uniform over the 40 joint actions."""
-
-    name = "random"
-
-    def __call__(self, obs: Mapping[str, np.ndarray], rng: np.random.Generator) -> int:
-        return int(rng.integers(N_ACTIONS))
-
-
-class MapGreedyPolicy:
-    """Moves to the landing point with the highest affordance-map value (the location map's
-    foreground for state ``t``, which has no affordance map); ties are broken at random."""
-
-    name = "map-greedy"
-
-    def __call__(self, obs: Mapping[str, np.ndarray], rng: np.random.Generator) -> int:
-        points = landing_points(obs["position"])
-        amap = obs["affordance_map"] if "affordance_map" in obs else (obs["location_map"] > 0)
-        values = map_value_at(np.asarray(amap, dtype=np.float64), points)
-        best = np.flatnonzero(values >= values.max() - 1e-9)
-        return int(rng.choice(best))
-
-
-class EpsilonGreedyPolicy:
-    """With probability ``epsilon`` a uniform action, else ``greedy``'s action."""
-
-    name = "eps-greedy"
-
-    def __init__(
-        self, greedy: Callable[[Mapping[str, np.ndarray], np.random.Generator], int], epsilon: float
-    ) -> None:
-        if not 0.0 <= epsilon <= 1.0:
-            raise VtError(f"epsilon {epsilon} is outside [0, 1]")
-        self.greedy = greedy
-        self.epsilon = epsilon
-
-    def __call__(self, obs: Mapping[str, np.ndarray], rng: np.random.Generator) -> int:
-        if rng.random() < self.epsilon:
-            return int(rng.integers(N_ACTIONS))
-        return int(self.greedy(obs, rng))
-
-
-def stack_observations(rows: Sequence[Mapping[str, np.ndarray]]) -> dict[str, torch.Tensor]:
-    """A list of single observations -> a batch dict of tensors (leading axis B)."""
-    keys = rows[0].keys()
-    return {k: torch.from_numpy(np.stack([np.asarray(r[k]) for r in rows])) for k in keys}
-
-
-# --------------------------------------------------------------------------------------------
-# Rollouts
 
 
 @dataclass
@@ -201,64 +133,6 @@ class TransitionLog:
     @property
     def n_rows(self) -> int:
         return len(self.actions)
-
-
-def roll_episode(
-    env: ExplorationEnv, start: EpisodeStart, policy: BehaviourPolicy, log: TransitionLog
-) -> bool:
-    """Run one episode of ``policy`` from ``start`` into ``log``; True if it succeeded."""
-    obs = env.reset(start)
-    rng = np.random.default_rng([start.seed, 1])  # the policy's own stream
-    log.episodes.append(start)
-    while True:
-        action = policy(obs, rng)
-        nxt, r, terminal, timeout, info = env.step(action)
-        log.add(obs, action, r, nxt, terminal, timeout, info)
-        obs = nxt
-        if terminal or timeout:
-            log.episode_success.append(bool(terminal))
-            return bool(terminal)
-
-
-def roll_transitions(
-    env: ExplorationEnv,
-    starts: Sequence[EpisodeStart],
-    policy: BehaviourPolicy,
-    progress: Callable[[int, int], None] | None = None,
-) -> TransitionLog:
-    """Roll ``policy`` from every start; returns the rows in memory."""
-    log = TransitionLog(state=env.state)
-    for i, start in enumerate(starts):
-        roll_episode(env, start, policy, log)
-        if progress is not None:
-            progress(i + 1, len(starts))
-    return log
-
-
-def episode_starts(
-    config_names: Sequence[str],
-    poses: Callable[[np.random.Generator], np.ndarray],
-    affordances: Sequence[str],
-    n_poses: int,
-    n_explorations: Sequence[int],
-    seed: int,
-) -> list[EpisodeStart]:
-    """``n_poses`` poses per configuration, each with every affordance and every number of
-    explorations in ``n_explorations``; every start has its own seed. Deterministic in ``seed``.
-
-    The same pose and seed are used for all affordances and exploration counts of a pose, so
-    frameworks compared on these starts see the same objects, poses and first explorations.
-    """
-    rng = np.random.default_rng(seed)
-    starts = []
-    for c, name in enumerate(config_names):
-        for j in range(n_poses):
-            pose = np.asarray(poses(rng), dtype=np.float32)
-            ep_seed = int(np.random.SeedSequence([seed, c, j]).generate_state(1)[0])
-            for aff in affordances:
-                for e in n_explorations:
-                    starts.append(EpisodeStart(name, pose, aff, ep_seed, n_explorations=int(e)))
-    return starts
 
 
 # --------------------------------------------------------------------------------------------
@@ -381,7 +255,7 @@ class Transitions:
 
     def batch(self, rows: np.ndarray) -> dict[str, Any]:
         """Rows as tensors: observations / next_observations dicts, direction, step, rewards,
-        terminals (what :meth:`vtmodels.rl.dqn.DQNLearner.loss` takes)."""
+        terminals (what :meth:`vtmodels.rl.dqn_train.DQNLearner.loss` takes)."""
         rows = np.asarray(rows, dtype=np.int64)
         direction, step = split_joint_index(self.actions[rows])
         return {
@@ -542,280 +416,13 @@ def d3rlpy_arrays(path: str | os.PathLike[str]) -> dict[str, Any]:
         }
 
 
-# --------------------------------------------------------------------------------------------
-# Sources of the state's maps, the held-out configurations, and the whole logging run
-
-
-def simulator_of(ds: Any) -> Any:
-    """The simulator that made a ``vt simulate`` dataset (:meth:`Simulator.from_dataset`: a
-    dataset from another source has none, which is a :class:`VtDataError`)."""
-    from vtdata.sim import Simulator
-
-    return Simulator.from_dataset(ds)
-
-
-def location_source(sim: Any, spec: Mapping[str, Any]) -> Any:
-    """The location-map function a provenance ``spec`` names: ``{"kind": "oracle"}`` (the
-    simulator's regions, :class:`vtmodels.rl.location.RegionLabeler`) or ``{"kind": "classifier",
-    "run": RUN/, "grid_px": g}`` (a trained :mod:`vtmodels.rl.location` classifier)."""
-    from vtmodels.rl.location import ClassifierLocationMap, RegionLabeler, load_location
-
-    kind = spec.get("kind")
-    if kind == "oracle":
-        labeler = RegionLabeler(sim)
-        return lambda image, object_name, pose: labeler.region_map(object_name, pose)
-    if kind == "classifier":
-        model, _ = load_location(spec["run"])
-        return ClassifierLocationMap(model, int(spec.get("grid_px", 4)))
-    raise VtError(f"location source {spec!r}: kind must be oracle or classifier")
-
-
-def location_spec(location_model: str | os.PathLike[str] | None, grid_px: int) -> dict[str, Any]:
-    """Provenance of the location map: the simulator's regions, or a classifier run."""
-    if location_model is None:
-        return {"kind": "oracle"}
-    from vtmodels.rl.location import load_location
-
-    _, meta = load_location(Path(location_model))  # fails early on a bad folder
-    return {
-        "kind": "classifier",
-        "run": str(Path(location_model).resolve()),
-        "grid_px": grid_px,
-        "metrics": meta.get("metrics", {}),
-    }
-
-
-@dataclass(frozen=True)
-class HeldOut:
-    """The test configurations of one fold and where they come from."""
-
-    test_configs: tuple[str, ...]
-    setting: str
-    fold: int
-    split_sha256: str
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "test_configs": list(self.test_configs),
-            "setting": self.setting,
-            "fold": self.fold,
-            "split_sha256": self.split_sha256,
-        }
-
-
-def held_out_configs(
-    ds: Any,
-    dataset_sha256: str,
-    splits_path: str | os.PathLike[str] | None,
-    fold: int,
-    setting: str,
-    checkpoints: Sequence[Mapping[str, Any]] = (),
-) -> HeldOut:
-    """The test configurations of (``setting``, ``fold``): from ``splits_path``, else from the
-    default split of the dataset (``make_splits(ds, 5, seed 0)``). Refuses a split that differs
-    from the one an affordance checkpoint in ``checkpoints`` was trained on (its test
-    configurations would leak into training)."""
-    from vtdata.splits import load_splits, make_splits, splits_from_dict
-
-    if splits_path is not None:
-        splits = load_splits(splits_path, ds, dataset_sha256)
-    else:
-        splits = splits_from_dict(make_splits(ds, 5, 0, dataset_sha256), source="default split")
-    for meta in checkpoints:
-        want = meta.get("split_sha256")
-        if want and want != splits.sha256:
-            raise VtError(
-                f"affordance model {meta.get('model')!r} was trained on split {want[:12]}, not "
-                f"{splits.sha256[:12]}: pass the same --splits file it was trained with"
-            )
-        if meta.get("fold") is not None and (int(meta["fold"]), meta.get("setting")) != (
-            fold,
-            setting,
-        ):
-            raise VtError(
-                f"affordance model {meta.get('model')!r} was trained on {meta.get('setting')} "
-                f"fold {meta.get('fold')}, not {setting} fold {fold}: pass the same --fold and "
-                "--setting"
-            )
-    f = splits.fold(setting, fold)
-    return HeldOut(tuple(f.test_configs), setting, fold, splits.sha256)
-
-
-def affordance_source(state: str, run: str | os.PathLike[str] | None) -> Any:
-    """The affordance-map source of a state kind: None for ``t``; else the checkpoint at
-    ``run``, whose modality must match the state (``agn``: no tactile, ``agn-t``: tactile)."""
-    from vtmodels.rl.explore_env import ModelAffordanceMap
-
-    if state == "t":
-        if run is not None:
-            raise VtError("state t (T+RL) uses no affordance model: drop --affordance-model")
-        return None
-    if run is None:
-        raise VtError(f"state {state!r} needs --affordance-model RUN/ (a vt train agn run)")
-    amap = ModelAffordanceMap.from_run(run)
-    has_tactile = "tactile" in amap.modality
-    if has_tactile != (state == "agn-t"):
-        raise VtError(
-            f"{run}: model {amap.name!r} has modality {amap.modality!r}, but state {state!r} "
-            f"needs a model {'with' if state == 'agn-t' else 'without'} tactile input"
-        )
-    return amap
-
-
-@dataclass(frozen=True)
-class TransitionsConfig:
-    """A logging run: ``n_poses`` random poses per configuration, each with every affordance of
-    ``affordances`` (default: grasp, and push_translate where the data has pushes) and every
-    number of random explorations in ``n_explorations``; at most ``budget`` attempts per episode.
-    ``policy``: ``random``, or ``eps-greedy`` (uniform with probability ``epsilon``, else the
-    greedy action of ``dqn_run`` when given, else :class:`MapGreedyPolicy`)."""
-
-    state: str = "agn-t"
-    policy: str = "random"
-    epsilon: float = 0.3
-    n_poses: int = 10
-    n_explorations: tuple[int, ...] = (1, 2)
-    budget: int = 5
-    affordances: tuple[str, ...] | None = None
-    seed: int = 0
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dict(self.__dict__)
-        d["n_explorations"] = list(self.n_explorations)
-        d["affordances"] = None if self.affordances is None else list(self.affordances)
-        return d
-
-
-def dqn_greedy(run: str | os.PathLike[str]) -> Callable[[Mapping[str, np.ndarray], Any], int]:
-    """The greedy policy of a trained DQN run as a behaviour-policy callable."""
-    from vtmodels.rl.dqn import load_dqn
-
-    learner, _ = load_dqn(Path(run))
-    return lambda obs, rng: int(learner.act(stack_observations([obs]))[0])
-
-
-def log_transitions(
-    dataset: str | os.PathLike[str],
-    out: str | os.PathLike[str],
-    cfg: TransitionsConfig,
-    *,
-    affordance_model: str | os.PathLike[str] | None = None,
-    location_model: str | os.PathLike[str] | None = None,
-    location_grid_px: int = 4,
-    dqn_run: str | os.PathLike[str] | None = None,
-    splits: str | os.PathLike[str] | None = None,
-    fold: int = 0,
-    setting: str = "seen",
-    progress: Callable[[int, int], None] | None = None,
-) -> Path:
-    """Roll a behaviour policy in the simulator of a ``vt simulate`` dataset and write the
-    transitions file ``out`` (see the module docstring). Returns ``out``."""
-    from vtdata.store import file_sha256, load_dataset
-    from vtmodels.rl.explore_env import ENV_AFFORDANCES
-
-    if cfg.state not in STATES:
-        raise VtError(f"--state {cfg.state!r} is not one of {', '.join(STATES)}")
-    if cfg.policy not in POLICIES:
-        raise VtError(f"--policy {cfg.policy!r} is not one of {', '.join(POLICIES)}")
-    if cfg.n_poses < 1:
-        raise VtError(f"--poses {cfg.n_poses}: need at least one pose per configuration")
-    ds = load_dataset(dataset)
-    sha = file_sha256(dataset)
-    sim = simulator_of(ds)
-    amap = affordance_source(cfg.state, affordance_model)
-    held = held_out_configs(ds, sha, splits, fold, setting, [amap.meta] if amap else [])
-    possible = [a for a in ENV_AFFORDANCES if S.AFFORDANCE_RULES[a][0] in sim.actions]
-    affordances = list(cfg.affordances) if cfg.affordances is not None else possible
-    bad = [a for a in affordances if a not in possible or (amap and not amap.answers(a))]
-    if bad:
-        raise VtError(
-            f"affordance {bad[0]!r} cannot be logged here: this data and model have "
-            f"{[a for a in possible if not amap or amap.answers(a)]}"
-        )
-    spec = location_spec(location_model, location_grid_px)
-    env = ExplorationEnv(
-        sim,
-        cfg.state,
-        location_source(sim, spec),
-        amap,
-        EnvConfig(n_explorations=min(cfg.n_explorations), budget=cfg.budget),
-    )
-    policy: BehaviourPolicy
-    if cfg.policy == "random":
-        policy = RandomPolicy()
-    else:
-        greedy = dqn_greedy(dqn_run) if dqn_run is not None else MapGreedyPolicy()
-        policy = EpsilonGreedyPolicy(greedy, cfg.epsilon)
-    starts = episode_starts(
-        sim.config_names,
-        lambda rng: sim.sample_pose(rng),
-        affordances,
-        cfg.n_poses,
-        cfg.n_explorations,
-        cfg.seed,
-    )
-    log = roll_transitions(env, starts, policy, progress)
-    provenance = {
-        "dataset": str(Path(dataset).resolve()),
-        "dataset_name": ds.name,
-        "dataset_sha256": sha,
-        "config": cfg.to_dict(),
-        "affordances": affordances,
-        "affordance_model": None
-        if amap is None
-        else {
-            "run": str(Path(str(affordance_model)).resolve()),
-            "model": amap.name,
-            "modality": amap.modality,
-            "weights_sha256": amap.meta.get("weights_sha256"),
-        },
-        "location": spec,
-        "dqn_run": None if dqn_run is None else str(Path(dqn_run).resolve()),
-        "split": held.to_dict(),
-        "env": {
-            "budget": cfg.budget,
-            "step_sizes_px": list(STEP_SIZES_PX),
-            "directions": list(DIRECTIONS),
-        },
-    }
-    from vtmodels.rl.location import N_REGIONS
-
-    return write_transitions(
-        log,
-        out,
-        config_names=sim.config_names,
-        test_configs=held.test_configs,
-        policy=policy.name,
-        n_location_classes=N_REGIONS,
-        provenance=provenance,
-    )
-
-
 __all__ = [
     "FORMAT_VERSION",
-    "N_STEP_SIZES",
-    "POLICIES",
-    "BehaviourPolicy",
-    "EpsilonGreedyPolicy",
-    "HeldOut",
-    "MapGreedyPolicy",
-    "RandomPolicy",
     "TransitionLog",
     "Transitions",
-    "TransitionsConfig",
-    "affordance_source",
     "d3rlpy_arrays",
-    "episode_starts",
-    "held_out_configs",
     "load_transitions",
-    "location_source",
-    "location_spec",
-    "log_transitions",
     "observation_keys",
     "observation_spec",
-    "roll_episode",
-    "roll_transitions",
-    "simulator_of",
-    "stack_observations",
     "write_transitions",
 ]
