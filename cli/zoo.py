@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 
     from vtmodels.zoo import Recipe
 
-# The columns a reader compares with the paper's; vtmodels.zoo.local_results has the rest.
+# The columns a reader compares with the paper's; vtmodels.zoo.LOCAL_COLUMNS has the rest.
 _LOCAL_VIEW = (
     "dataset",
     "setting",
@@ -55,7 +55,7 @@ def list_command(
 ) -> None:
     """Every recipe in the zoo: the registered affordance models, the location classifier and
     the offline DQN per state, with the paper's name and section."""
-    from vtmodels.zoo import recipes
+    from vtmodels.rl.zoo import recipes
 
     found = recipes()
     if as_json:
@@ -109,7 +109,7 @@ def show_command(
 ) -> None:
     """One recipe: description, registered config, paper reference and section, the paper's
     reported figures, and the best local results found under --results."""
-    from vtmodels.zoo import local_results, recipe, reported_figures
+    from vtmodels.rl.zoo import local_results, recipe, reported_figures
 
     r = recipe(name)
     reported = reported_figures(name)

@@ -1,5 +1,6 @@
 """The model zoo: exactly the registered models, their registered configs, the paper's figures,
-and the best local results recomputed from the results files."""
+and the best local results recomputed from the results files. ``zoo`` is the whole zoo of
+``vt zoo`` (:mod:`vtmodels.rl.zoo`); :mod:`vtmodels.zoo` holds the affordance models alone."""
 
 from __future__ import annotations
 
@@ -13,9 +14,11 @@ from sklearn.metrics import roc_auc_score
 from vtcli.app import main
 
 from tests.test_metrics import build_result
-from vtmodels import zoo
+from vtdata.errors import VtError
+from vtmodels import zoo as affordance_zoo
 from vtmodels.registry import MODELS, config_to_dict
 from vtmodels.results import result_file_name, write_result
+from vtmodels.rl import zoo
 from vtmodels.rl.explore_env import STATES
 from vtmodels.rl.policy_eval import success_metrics, write_policy_results
 
@@ -65,6 +68,20 @@ def test_zoo_list_names_every_registry_entry_and_nothing_else(capsys, monkeypatc
 def test_every_registered_model_has_a_recipe() -> None:
     assert zoo.unlisted_models() == []
     assert set(zoo.recipes()) == expected_names()
+
+
+def test_the_affordance_zoo_knows_only_the_affordance_models() -> None:
+    assert affordance_zoo.unlisted_models() == []
+    assert list(affordance_zoo.recipes()) == list(MODELS)
+    with pytest.raises(VtError, match="no recipe 'dqn-agn-t'"):
+        affordance_zoo.recipe("dqn-agn-t")
+    rows = affordance_zoo.reported_figures("agn")
+    # Tables I-III only: the success rates of Table IV belong to the motion-planning loop.
+    assert set(rows.metric) == {"auroc"} and len(rows) == 4 + 2 + 6
+    full = zoo.reported_figures("agn")
+    auroc = full[full.metric == "auroc"]
+    assert rows["display"].tolist() == auroc["display"].tolist()
+    assert rows["reference"].tolist() == auroc["reference"].tolist()
 
 
 def test_registered_model_without_recipe_is_reported_and_recipe_without_model_hidden(
