@@ -32,7 +32,9 @@ import torch
 
 from vtdata.sim import simulate
 from vtdata.store import write_dataset
-from vtmodels.evaluate import BUDGETS, EvalConfig, evaluate
+from vtmodels.budgets import BUDGETS
+from vtmodels.eval_config import EvalConfig
+from vtmodels.evaluate import evaluate
 
 
 def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:

@@ -48,15 +48,9 @@ from vtmodels import reference
 from vtmodels.agn import pixel_auroc
 from vtmodels.metrics import auroc
 from vtmodels.predict import predict_scores
-from vtmodels.train import (
-    TrainConfig,
-    autocast,
-    is_channels_last,
-    make_optimizer,
-    resolve_model,
-    to_device,
-    train_one_epoch,
-)
+from vtmodels.train import make_optimizer, resolve_model
+from vtmodels.train_config import TrainConfig
+from vtmodels.train_loop import autocast, is_channels_last, to_device, train_one_epoch
 
 K = 5
 FOLD_SEED = 0

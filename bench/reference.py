@@ -18,9 +18,9 @@ import numpy as np
 
 from vtdata.sim import simulate
 from vtdata.splits import make_splits, splits_from_dict
-from vtmodels.evaluate import eval_episodes
 from vtmodels.metrics import format_mean_sd, summarize_folds
 from vtmodels.reference import REFERENCES, references_for, score_reference
+from vtmodels.scoring import eval_episodes
 
 
 def main() -> None:

@@ -126,7 +126,9 @@ def eval_command(
     """Cross-validate models: train each on every fold's training part, score the fold's fixed
     episodes (the same for every model), write one results file per (model, setting, fold),
     the leaderboard CSV (AUROC mean ± sd over folds, ddof = 1) and ROC curve PNGs."""
-    from vtmodels.evaluate import EvalConfig, collect, emit_jobs, evaluate
+    from vtmodels.eval_config import EvalConfig
+    from vtmodels.eval_jobs import emit_jobs
+    from vtmodels.evaluate import collect, evaluate
 
     console = Console()
     if collect_only:

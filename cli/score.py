@@ -46,7 +46,7 @@ def score(
     ),
 ) -> None:
     """Score a run: AUROC per affordance and k from the map value at each query's point."""
-    from vtmodels.evaluate import score_to_file
+    from vtmodels.scoring import score_to_file
 
     path = score_to_file(
         run,

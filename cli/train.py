@@ -105,7 +105,8 @@ def _make_command(name: str) -> Any:
             False, "--resume", help="Continue the run in the output folder (same options)."
         ),
     ) -> None:
-        from vtmodels.train import TrainConfig, train_from_files
+        from vtmodels.train import train_from_files
+        from vtmodels.train_config import TrainConfig
 
         cfg = TrainConfig(
             model=name,

@@ -23,20 +23,14 @@ from vtdata.schema import AFFORDANCES
 from vtdata.sim import simulate
 from vtdata.splits import load_splits, make_splits, write_splits
 from vtdata.store import file_sha256, load_dataset, write_dataset
-from vtmodels.evaluate import (
-    BUDGETS,
-    EvalConfig,
-    FoldTask,
-    _train_config,
-    emit_jobs,
-    episode_seed,
-    evaluate,
-    finished,
-    run_dir_for,
-    score_run,
-)
+from vtmodels.budgets import BUDGETS
+from vtmodels.eval_config import EvalConfig, episode_seed, run_dir_for
+from vtmodels.eval_jobs import emit_jobs
+from vtmodels.evaluate import FoldTask, _train_config, evaluate, finished
 from vtmodels.results import VtResultsError, load_result, result_file_name, write_result
-from vtmodels.train import TrainConfig, train
+from vtmodels.scoring import score_run
+from vtmodels.train import train
+from vtmodels.train_config import TrainConfig
 
 K = 3  # supports per episode: small, so the tests run fast
 FAST = {"budget": "custom", "epochs": 1, "max_steps_per_epoch": 2, "batch_size": 4, "ks": (K,)}

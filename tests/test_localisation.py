@@ -24,7 +24,7 @@ from tests.test_models import one_torch_thread
 from vtmodels.agn import value_at_points
 from vtmodels.recipes import RECIPES
 from vtmodels.registry import AffordanceModel, build_tiny
-from vtmodels.train import train_one_epoch
+from vtmodels.train_loop import train_one_epoch
 
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
 

@@ -21,7 +21,8 @@ from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import write_dataset
 from vtmodels.checkpoint import load_checkpoint
 from vtmodels.overlay import affordance_overlay
-from vtmodels.train import TrainConfig, train
+from vtmodels.train import train
+from vtmodels.train_config import TrainConfig
 
 K = 3
 SCALE = 3

@@ -15,7 +15,6 @@ from vtdata.episodes import EpisodeList
 from vtdata.sim.simulate import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict, write_splits
 from vtdata.store import Dataset, affordance_labels, file_sha256, write_dataset
-from vtmodels.evaluate import eval_episodes
 from vtmodels.reference import (
     centroid_scores,
     object_centroid,
@@ -23,6 +22,7 @@ from vtmodels.reference import (
     score_reference,
 )
 from vtmodels.results import load_result, result_file_name, write_result
+from vtmodels.scoring import eval_episodes
 
 
 def test_object_centroid_ignores_the_shadow() -> None:

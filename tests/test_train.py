@@ -22,14 +22,9 @@ from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels, write_dataset
 from vtmodels.checkpoint import epoch_folders, load_checkpoint
 from vtmodels.predict import predict_batches, predict_maps
-from vtmodels.train import (
-    TrainConfig,
-    evaluate_loss,
-    resolve_model,
-    train,
-    train_from_files,
-    train_one_epoch,
-)
+from vtmodels.train import resolve_model, train, train_from_files
+from vtmodels.train_config import TrainConfig
+from vtmodels.train_loop import evaluate_loss, train_one_epoch
 
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
 ONE_THREAD = {**os.environ, "OMP_NUM_THREADS": "1"}  # for the vt processes the tests start

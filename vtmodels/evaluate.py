@@ -47,6 +47,10 @@ an error, not silently mixed in.
 **Parallel folds** (``jobs = N``): tasks run in N spawned processes, each with
 ``torch.set_num_threads(max(1, cores // N))``. Results are deterministic for a given ``jobs``
 (CPU training is seeded); a different thread count can change the last float bits of training.
+
+The parts beside this module: :mod:`vtmodels.eval_config` (what runs and where each part is
+written), :mod:`vtmodels.scoring` (one trained run scored on the fixed episodes; ``vt score``)
+and :mod:`vtmodels.eval_jobs` (the same folds as shell commands for a cluster scheduler).
 """
 
 from __future__ import annotations
@@ -54,11 +58,10 @@ from __future__ import annotations
 import json
 import logging
 import os
-import shlex
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -66,23 +69,16 @@ from typing import Any
 import numpy as np
 import torch
 
-from vtdata import __version__
 from vtdata.atomic import write_text_atomic
 from vtdata.episodes import (
-    EpisodeDataset,
     EpisodeList,
-    TouchStats,
-    episode_loader,
-    make_eval_episodes,
     touch_vectors,
 )
 from vtdata.errors import VtError
-from vtdata.schema import AFFORDANCES
 from vtdata.splits import Splits, load_splits, make_splits, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
 from vtmodels.budgets import (
     BUDGETS,
-    CUSTOM_BUDGET,
     QUICKSTART_FOLDS,
     QUICKSTART_JOBS,
     QUICKSTART_MODELS,
@@ -90,27 +86,21 @@ from vtmodels.budgets import (
     QUICKSTART_SCALE,
     QUICKSTART_SETTINGS,
 )
-from vtmodels.checkpoint import load_checkpoint
+from vtmodels.eval_config import EvalConfig, run_dir_for
 from vtmodels.leaderboard import rows_from_results, write_csv
-from vtmodels.predict import predict_scores
 from vtmodels.reference import REFERENCES, references_for, score_reference
 from vtmodels.registry import model_entry
 from vtmodels.results import (
-    RESULTS_FORMAT,
-    SETTINGS,
     VtResultsError,
-    canonical_sha256,
     combined_episodes_sha256,
-    episode_records,
-    git_commit,
     load_result,
-    metrics_from_episodes,
     result_file_name,
-    utc_now,
     write_result,
 )
 from vtmodels.roc import plot_roc_curves
-from vtmodels.train import TrainConfig, train
+from vtmodels.scoring import eval_episodes, score_run
+from vtmodels.train import train
+from vtmodels.train_config import TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -119,308 +109,6 @@ EVAL_FORMAT = 1
 PLAN_FILE = "eval.json"
 SPLITS_FILE = "splits.json"
 LEADERBOARD_FILE = "leaderboard.csv"
-
-
-# --------------------------------------------------------------------------------------------
-# Budgets and configuration
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    """What ``vt eval`` runs. ``epochs`` / ``max_steps_per_epoch`` / ``max_steps`` / ``recipe``
-    left None take the budget's; setting any to another value makes the recorded budget
-    ``custom``."""
-
-    models: tuple[str, ...] = ("baseline", "agn", "agn-t")
-    settings: tuple[str, ...] = SETTINGS
-    ks: tuple[int, ...] = (5,)
-    n_folds: int = 5
-    only_folds: tuple[int, ...] | None = None  # run these folds of the split only (None: all)
-    budget: str = "cpu"
-    epochs: int | None = None
-    max_steps_per_epoch: int | None = None
-    max_steps: int | None = None
-    recipe: str | None = None
-    precision: str = "fp32"
-    device: str = "cpu"
-    seed: int = 0  # training seed (weights, episode draws, flips)
-    split_seed: int = 0  # used when the split file is made here
-    episode_seed: int = 0  # evaluation episodes
-    batch_size: int = 32
-    eval_batch_size: int = 64
-    jobs: int = 1
-    tiny: bool = False  # the models' tiny() sizes (a few channels): smoke tests only
-
-    def __post_init__(self) -> None:
-        if self.budget not in BUDGETS and self.budget != CUSTOM_BUDGET:
-            raise VtError(
-                f"budget {self.budget!r} is unknown: expected one of {', '.join(BUDGETS)}"
-            )
-        if not self.models:
-            raise VtError("no model selected: expected e.g. --models baseline,agn,agn-t")
-        for m in self.models:
-            model_entry(m)
-        for s in self.settings:
-            if s not in SETTINGS:
-                raise VtError(f"setting {s!r} is unknown: expected seen or unseen")
-        if not self.settings:
-            raise VtError("no setting selected: expected seen, unseen or both")
-        if not self.ks or min(self.ks) < 1:
-            raise VtError(f"--k {','.join(map(str, self.ks))}: expected one or more k >= 1")
-        if self.jobs < 1:
-            raise VtError(f"--jobs {self.jobs}: expected at least 1")
-        if self.only_folds is not None and not (
-            self.only_folds and all(0 <= f < self.n_folds for f in self.only_folds)
-        ):
-            raise VtError(
-                f"folds {list(self.only_folds)}: expected indices in 0..{self.n_folds - 1}"
-            )
-        if self.epochs is not None and self.epochs < 1:
-            raise VtError(f"--epochs {self.epochs}: expected at least 1")
-        if self.max_steps_per_epoch is not None and self.max_steps_per_epoch < 0:
-            raise VtError(
-                f"--max-steps-per-epoch {self.max_steps_per_epoch}: expected 0 (no cap) or more"
-            )
-
-    def resolved(self) -> EvalConfig:
-        """Epochs and step cap filled in from the budget (a cap of 0 means none); the budget
-        becomes ``custom`` when they differ from the named budget's."""
-        steps = None if self.max_steps_per_epoch == 0 else self.max_steps_per_epoch
-        total = None if self.max_steps == 0 else self.max_steps
-        if self.budget == CUSTOM_BUDGET:
-            if self.epochs is None:
-                raise VtError("a custom budget needs --epochs")
-            return replace(
-                self, max_steps_per_epoch=steps, max_steps=total, recipe=self.recipe or "fast"
-            )
-        b = BUDGETS[self.budget]
-        epochs = b.epochs if self.epochs is None else self.epochs
-        steps = b.max_steps_per_epoch if self.max_steps_per_epoch is None else steps
-        total = b.max_steps if self.max_steps is None else total
-        recipe = b.recipe if self.recipe is None else self.recipe
-        custom = (epochs, steps, total, recipe) != (
-            b.epochs,
-            b.max_steps_per_epoch,
-            b.max_steps,
-            b.recipe,
-        )
-        return replace(
-            self,
-            budget=CUSTOM_BUDGET if custom else b.name,
-            epochs=epochs,
-            max_steps_per_epoch=steps,
-            max_steps=total,
-            recipe=recipe,
-        )
-
-    @property
-    def train_k(self) -> int:
-        return max(self.ks)
-
-    @property
-    def fold_ids(self) -> tuple[int, ...]:
-        """The folds this evaluation runs: ``only_folds``, else every fold of the split."""
-        return self.only_folds if self.only_folds is not None else tuple(range(self.n_folds))
-
-
-# --------------------------------------------------------------------------------------------
-# Paths
-
-
-def run_dir_for(out_dir: Path, model: str, setting: str, fold: int) -> Path:
-    return out_dir / "runs" / model / setting / f"fold{fold}"
-
-
-def episodes_path(out_dir: Path, setting: str, fold: int, k: int) -> Path:
-    return out_dir / "episodes" / f"{setting}_fold{fold}_k{k}.json"
-
-
-def episode_seed(base_seed: int, setting: str, fold: int, k: int) -> int:
-    """The seed of one fixed episode list: a function of (base seed, setting, fold, k) only, so
-    every model, process and re-run draws the same list."""
-    ss = np.random.SeedSequence([int(base_seed), SETTINGS.index(setting), int(fold), int(k)])
-    return int(ss.generate_state(1)[0])
-
-
-# --------------------------------------------------------------------------------------------
-# Episodes
-
-
-def eval_episodes(
-    ds: Dataset,
-    splits: Splits,
-    setting: str,
-    fold: int,
-    k: int,
-    *,
-    seed: int = 0,
-    out_dir: Path | None = None,
-) -> EpisodeList:
-    """The fixed evaluation episodes of (setting, fold, k): loaded from ``out_dir/episodes`` when
-    saved there (and checked against the split), else drawn and, with ``out_dir``, saved."""
-    path = episodes_path(out_dir, setting, fold, k) if out_dir is not None else None
-    if path is not None and path.exists():
-        episodes = EpisodeList.load(path)
-        if episodes.meta.get("split_sha256") != splits.sha256:
-            raise VtError(
-                f"{path}: was drawn for split {episodes.meta.get('split_sha256')}, this run uses"
-                f" {splits.sha256}: use another -o folder"
-            )
-        return episodes
-    index = splits.sample_index(ds, setting, fold, "test")
-    meta = {
-        "dataset": ds.name,
-        "dataset_sha256": splits.dataset_sha256,
-        "split_sha256": splits.sha256,
-        "setting": setting,
-        "fold": fold,
-        "part": "test",
-    }
-    episodes = make_eval_episodes(
-        ds, index, k=k, seed=episode_seed(seed, setting, fold, k), meta=meta
-    )
-    if path is not None:
-        episodes.save(path)
-    return episodes
-
-
-def _only(episodes: EpisodeList, affordances: Sequence[str] | None) -> EpisodeList:
-    if affordances is None:
-        return episodes
-    kept = [e for e in episodes.episodes if e["affordance"] in affordances]
-    return EpisodeList(episodes=kept, k=episodes.k, seed=episodes.seed, meta=episodes.meta)
-
-
-# --------------------------------------------------------------------------------------------
-# Scoring one run
-
-
-def score_run(
-    run_dir: str | os.PathLike[str],
-    ds: Dataset,
-    splits: Splits,
-    fold: int,
-    setting: str,
-    k: int | Sequence[int],
-    *,
-    episodes: dict[int, EpisodeList] | None = None,
-    out_dir: str | os.PathLike[str] | None = None,
-    episode_base_seed: int = 0,
-    batch_size: int = 64,
-    device: str = "cpu",
-    precision: str | None = None,
-    run_info: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Score a trained run on the fixed episodes of (setting, fold) at each ``k``; returns the
-    results dict (:mod:`vtmodels.results`). Nothing is written here.
-
-    ``episodes`` gives the lists by k; else they are taken from (or drawn into) ``out_dir``.
-    ``precision`` of the forward pass (fp32 or bf16 autocast) defaults to the one the run was
-    trained in. Epochs, step cap, seed, precision and timings come from the checkpoint;
-    ``run_info`` adds keys (``budget``: the budget's name, default ``custom``; ``train_wall_s``).
-    """
-    run_dir = Path(run_dir)
-    ks = [int(k)] if isinstance(k, int) else sorted({int(x) for x in k})
-    model, meta = load_checkpoint(run_dir, device=device)
-    for key, want in (("split_sha256", splits.sha256), ("fold", fold), ("setting", setting)):
-        if meta.get(key) != want:
-            raise VtError(
-                f"{run_dir}: checkpoint.json has {key} = {meta.get(key)!r}, but this run scores"
-                f" {key} = {want!r}: score it with the split, fold and setting it was trained on"
-            )
-    model.eval()
-    eval_precision = precision or str(meta.get("precision", "fp32"))
-    # channels-last, as vt train lays the network out (faster convolutions on CPU and GPU)
-    model = model.to(memory_format=torch.channels_last)
-    affordances = getattr(model, "affordances", None)
-    stats = TouchStats.from_dict(meta["touch_stats"])
-    modality = str(meta["modality"])
-    index = splits.sample_index(ds, setting, fold, "test")
-    out = Path(out_dir) if out_dir is not None else None
-    records: list[dict[str, Any]] = []
-    sha_by_k: dict[int, str] = {}
-    lists = []
-    t0 = time.perf_counter()
-    for kk in ks:
-        full = (episodes or {}).get(kk) or eval_episodes(
-            ds, splits, setting, fold, kk, seed=episode_base_seed, out_dir=out
-        )
-        sha_by_k[kk] = full.sha256
-        lists.append(
-            {
-                "k": kk,
-                "sha256": full.sha256,
-                "n": len(full),
-                "file": (
-                    str(episodes_path(out, setting, fold, kk).relative_to(out))
-                    if out is not None
-                    else None
-                ),
-            }
-        )
-        mine = _only(full, affordances)
-        if len(mine) == 0:
-            raise VtError(
-                f"{run_dir}: the evaluation episodes of {setting} fold {fold} hold no episode of"
-                f" the affordances this model answers ({', '.join(affordances or ())})"
-            )
-        data = EpisodeDataset(
-            ds, index, k=kk, modality=modality, stats=stats, affordances=affordances, episodes=mine
-        )
-        loader = episode_loader(data, batch_size=batch_size, shuffle=False, seed=0)
-        # the map at the query's point, nearest pixel (the training loss's rule)
-        scores, labels = predict_scores(model, loader, precision=eval_precision)
-        records += episode_records(
-            [e["affordance"] for e in mine.episodes],
-            [kk] * len(mine),
-            scores,
-            labels.astype(np.int64),
-            [e["query"] for e in mine.episodes],
-        )
-    eval_s = time.perf_counter() - t0
-    info = dict(run_info or {})
-    train = dict(meta.get("train") or {})  # the TrainConfig the run was trained with
-    checkpoint = dict(meta)  # holds weights_sha256, the training config and its provenance
-    checkpoint["run_dir"] = str(run_dir)
-    result: dict[str, Any] = {
-        "vt_results": RESULTS_FORMAT,
-        "model": str(meta["model"]),
-        "dataset": ds.name,
-        "dataset_sha256": str(meta.get("dataset_sha256") or splits.dataset_sha256),
-        "split_sha256": splits.sha256,
-        "setting": setting,
-        "fold": int(fold),
-        "n_folds": splits.n_folds,
-        "episodes_sha256": combined_episodes_sha256(sha_by_k),
-        "episodes": lists,
-        "affordances": sorted({r["affordance"] for r in records}, key=AFFORDANCES.index),
-        "per_episode": records,
-        "metrics": metrics_from_episodes(records),
-        "train_s": float(meta.get("train_s", float("nan"))),  # the training loop's seconds
-        "eval_s": eval_s,
-        "checkpoint": checkpoint,
-        "budget": str(info.pop("budget", CUSTOM_BUDGET)),
-        "epochs": int(train.get("epochs", meta.get("epochs", 0))),
-        "max_steps_per_epoch": train.get("max_steps_per_epoch"),
-        "max_steps": train.get("max_steps"),
-        "recipe": str((meta.get("recipe") or {}).get("name", train.get("recipe", "paper"))),
-        "epochs_trained": int(meta.get("epoch", 0)),
-        "steps": int(meta.get("step", 0)),
-        "train_k": int(meta.get("k", max(ks))),
-        "batch_size": train.get("batch_size"),
-        "tiny": bool(train.get("tiny", False)),
-        "seed": int(meta.get("seed", 0)),
-        "precision": str(meta.get("precision", "fp32")),
-        "eval_precision": eval_precision,
-        "device": str(meta.get("device", device)),
-        "torch_version": torch.__version__,
-        "vt_version": __version__,
-        "git_commit": git_commit(),
-        "config_sha256": canonical_sha256({"model": meta["model"], "config": meta.get("config")}),
-        "timestamp_utc": utc_now(),
-    }
-    result.update(info)
-    return result
 
 
 # --------------------------------------------------------------------------------------------
@@ -443,13 +131,13 @@ def _train_config(cfg: EvalConfig, model: str, setting: str, fold: int) -> Train
         seed=cfg.seed,
         device=cfg.device,
         precision=cfg.precision,
-        eval_every=_curve_every(cfg),
+        eval_every=curve_every(cfg),
         tiny=cfg.tiny,
         resume=True,
     )
 
 
-def _curve_every(cfg: EvalConfig) -> int:
+def curve_every(cfg: EvalConfig) -> int:
     return BUDGETS[cfg.budget].curve_every if cfg.budget in BUDGETS else 0
 
 
@@ -573,7 +261,7 @@ class EvalSummary:
     undefined: list[tuple[str, str, int, str, int]] = field(default_factory=list)
 
 
-def _prepare(
+def prepare(
     data_path: Path,
     out_dir: Path,
     cfg: EvalConfig,
@@ -706,7 +394,7 @@ def evaluate(
     """
     cfg = config.resolved()
     out = Path(out_dir)
-    ds, splits, _, tasks, episodes_sha = _prepare(
+    ds, splits, _, tasks, episodes_sha = prepare(
         Path(data_path), out, cfg, None if splits_path is None else Path(splits_path)
     )
     todo = [t for t in tasks if not finished(t, splits, episodes_sha[(t.setting, t.fold)])]
@@ -791,161 +479,7 @@ def collect(out_dir: str | os.PathLike[str]) -> EvalSummary:
 
 
 # --------------------------------------------------------------------------------------------
-# Jobs for a cluster scheduler
-
-
-def _train_command(task: FoldTask, data: str, splits: str) -> list[str]:
-    """``vt train MODEL ...`` with the options :func:`_train_config` sets."""
-    cfg = task.config
-    if cfg.tiny:
-        raise VtError("--emit-jobs cannot express tiny models (vt train has no such option)")
-    argv = [
-        "vt",
-        "train",
-        task.model,
-        data,
-        "--splits",
-        splits,
-        "--fold",
-        str(task.fold),
-        "--setting",
-        task.setting,
-        "--k",
-        str(cfg.train_k),
-        "--epochs",
-        str(cfg.epochs),
-    ]
-    if cfg.max_steps_per_epoch is not None:
-        argv += ["--max-steps-per-epoch", str(cfg.max_steps_per_epoch)]
-    if cfg.max_steps is not None:
-        argv += ["--max-steps", str(cfg.max_steps)]
-    argv += [
-        "--recipe",
-        cfg.recipe or "fast",
-        "--batch-size",
-        str(cfg.batch_size),
-        "--seed",
-        str(cfg.seed),
-        "--precision",
-        cfg.precision,
-        "--device",
-        cfg.device,
-        "--eval-every",
-        str(_curve_every(cfg)),
-        "--resume",
-        "-o",
-        str(run_dir_for(Path(task.out_dir), task.model, task.setting, task.fold)),
-    ]
-    return argv
-
-
-def _score_command(task: FoldTask, data: str, splits: str) -> list[str]:
-    cfg = task.config
-    return [
-        "vt",
-        "score",
-        str(run_dir_for(Path(task.out_dir), task.model, task.setting, task.fold)),
-        data,
-        "--splits",
-        splits,
-        "--fold",
-        str(task.fold),
-        "--setting",
-        task.setting,
-        "--k",
-        ",".join(str(k) for k in cfg.ks),
-        "--budget",
-        cfg.budget,
-        "--episode-seed",
-        str(cfg.episode_seed),
-        "--batch-size",
-        str(cfg.eval_batch_size),
-        "--device",
-        cfg.device,
-        "--precision",
-        cfg.precision,
-        "-o",
-        task.out_dir,
-    ]
-
-
-def emit_jobs(
-    data_path: str | os.PathLike[str],
-    out_dir: str | os.PathLike[str],
-    config: EvalConfig,
-    *,
-    splits_path: str | os.PathLike[str] | None = None,
-) -> list[tuple[str, str]]:
-    """Prepare ``out_dir`` (split file, episode lists, plan) and return one (``vt train``,
-    ``vt score``) shell command pair per unfinished (model, setting, fold); run each pair in
-    order (a scheduler may run pairs in parallel), then :func:`collect`."""
-    cfg = config.resolved()
-    out = Path(out_dir)
-    _, splits, sp, tasks, episodes_sha = _prepare(
-        Path(data_path), out, cfg, None if splits_path is None else Path(splits_path)
-    )
-    pairs = []
-    for t in tasks:
-        if finished(t, splits, episodes_sha[(t.setting, t.fold)]):
-            continue
-        pairs.append(
-            (
-                shlex.join(_train_command(t, str(data_path), str(sp))),
-                shlex.join(_score_command(t, str(data_path), str(sp))),
-            )
-        )
-    return pairs
-
-
-# --------------------------------------------------------------------------------------------
-# One run scored into a results folder (vt score), and the quickstart
-
-
-def score_to_file(
-    run_dir: str | os.PathLike[str],
-    data_path: str | os.PathLike[str],
-    splits_path: str | os.PathLike[str],
-    *,
-    fold: int,
-    setting: str,
-    ks: Sequence[int],
-    out_dir: str | os.PathLike[str],
-    budget: str | None = None,
-    episode_seed: int = 0,
-    batch_size: int = 64,
-    device: str = "cpu",
-    precision: str | None = None,
-) -> Path:
-    """:func:`score_run` on files, writing ``out_dir/<model>_<setting>_fold<F>.result.json``.
-    Budget keys not given come from the run's checkpoint. ``run_dir`` may also name a reference
-    scorer (:data:`vtmodels.reference.REFERENCES`, when no such folder exists): it is scored on
-    the same fixed episodes and written like a model's results."""
-    ds = load_dataset(data_path)
-    splits = load_splits(splits_path, ds, dataset_sha256=file_sha256(data_path))
-    if str(run_dir) in REFERENCES and not Path(run_dir).exists():
-        out = Path(out_dir)
-        lists = {
-            int(k): eval_episodes(ds, splits, setting, fold, int(k), seed=episode_seed, out_dir=out)
-            for k in ks
-        }
-        result = score_reference(str(run_dir), ds, splits, fold, setting, lists)
-        return write_result(result, out / result_file_name(result["model"], setting, fold))
-    info: dict[str, Any] = {} if budget is None else {"budget": budget}
-    result = score_run(
-        run_dir,
-        ds,
-        splits,
-        fold,
-        setting,
-        ks,
-        out_dir=out_dir,
-        episode_base_seed=episode_seed,
-        batch_size=batch_size,
-        device=device,
-        precision=precision,
-        run_info=info,
-    )
-    return write_result(result, Path(out_dir) / result_file_name(result["model"], setting, fold))
+# The quickstart
 
 
 def fastest_precision(device: str = "cpu") -> str:

@@ -15,7 +15,7 @@ from torch.utils.data import DataLoader
 
 from vtmodels.agn import value_at_points
 from vtmodels.registry import AffordanceModel
-from vtmodels.train import autocast, is_channels_last, to_device
+from vtmodels.train_loop import autocast, is_channels_last, to_device
 
 Batch = dict[str, torch.Tensor]
 

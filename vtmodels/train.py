@@ -1,7 +1,8 @@
 """Training an affordance model on one fold: plain functions over ``model.loss`` (DESIGN 8).
 
-* :func:`train_one_epoch` and :func:`evaluate_loss` are the loop; :func:`train` runs a whole fold
-  (episodes, touch statistics, Adam, checkpoints, curve) and :func:`train_from_files` is the same
+* :func:`train_one_epoch` and :func:`evaluate_loss` are the loop (:mod:`vtmodels.train_loop`);
+  :func:`train` runs a whole fold (episodes, touch statistics, Adam, checkpoints, curve) as its
+  :class:`~vtmodels.train_config.TrainConfig` asks, and :func:`train_from_files` is the same
   from file paths (what ``vt train`` calls).
 * Optimiser and recipe: Adam with L2 weight decay (``torch.optim.Adam``). A **training recipe**
   (:data:`RECIPES`) names the learning rate, weight decay, schedule and the model fields that go
@@ -18,11 +19,12 @@
 * Checkpoints: after every epoch (and when ``max_steps`` stops a run inside one), a folder
   ``RUN/checkpoints/epoch_NNNN/`` with ``model.safetensors`` + ``checkpoint.json``
   (:mod:`vtmodels.checkpoint`), ``optimizer.safetensors`` (Adam's moments and step counts) and
-  ``trainer.json`` (epoch, step within the epoch, history, partial sums). Because the random
-  state is the epoch number, those files are the whole state: ``resume=True`` continues from the
-  newest folder to the same final weights as an uninterrupted run. ``RUN/model.safetensors`` and
-  ``RUN/checkpoint.json`` are the newest checkpoint (hard links), ``RUN/curve.png`` the
-  training curve and ``RUN/history.json`` its numbers. Nothing is pickled.
+  ``trainer.json`` (epoch, step within the epoch, history, partial sums), written by
+  :mod:`vtmodels.train_state`. Because the random state is the epoch number, those files are the
+  whole state: ``resume=True`` continues from the newest folder to the same final weights as an
+  uninterrupted run. ``RUN/model.safetensors`` and ``RUN/checkpoint.json`` are the newest
+  checkpoint (hard links), ``RUN/curve.png`` the training curve and ``RUN/history.json`` its
+  numbers. Nothing is pickled.
 * ``precision="bf16"``: autocast to bfloat16 on CPU (AMX) and CUDA; the maps, the attention and
   the loss are computed in fp32 (the models cast their logits). Weights and images are laid out
   channels-last (NHWC) at every precision.
@@ -34,49 +36,30 @@
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
-import hashlib
-import json
 import logging
 import os
-import shutil
 import time
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 import torch.distributed as dist
-from safetensors import SafetensorError
-from safetensors.torch import load_file
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
 from vtdata import __version__
-from vtdata.atomic import atomic_path
 from vtdata.episodes import (
-    MODALITIES,
     EpisodeDataset,
     TouchStats,
     episode_loader,
     make_eval_episodes,
 )
 from vtdata.errors import VtError
-from vtdata.schema import AFFORDANCES
-from vtdata.splits import SETTINGS, Splits, load_splits, make_splits, splits_from_dict, write_splits
+from vtdata.splits import Splits, load_splits, make_splits, splits_from_dict, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
-from vtmodels.checkpoint import (
-    CHECKPOINTS_DIR,
-    epoch_folders,
-    load_checkpoint,
-    publish_checkpoint,
-    save_checkpoint,
-    write_json_atomic,
-)
-from vtmodels.recipes import DEFAULT_RECIPE, TrainingRecipe, training_recipe
+from vtmodels.recipes import TrainingRecipe
 from vtmodels.registry import (
     AffordanceModel,
     ModelConfig,
@@ -85,282 +68,16 @@ from vtmodels.registry import (
     model_entry,
     replace_config,
 )
-from vtmodels.results import git_commit, utc_now
+from vtmodels.results import git_commit
+from vtmodels.train_config import RESUMABLE_CHANGES, TrainConfig
+from vtmodels.train_loop import Batch, MetricSums, evaluate_loss, train_one_epoch
+from vtmodels.train_state import start_or_resume, weights_digest, write_checkpoint
 
 log = logging.getLogger(__name__)
 
-Batch = dict[str, torch.Tensor]
 Progress = Callable[[int, int], None]
-PRECISIONS = ("fp32", "bf16")
-OPTIMIZER_FILE = "optimizer"  # optimizer.safetensors
-TRAINER_FILE = "trainer"  # trainer.json
-# TrainConfig fields that do not change the weights a run produces: a run may be resumed with
-# other values of these (a longer schedule, another device or worker count).
-RESUMABLE_CHANGES = ("epochs", "max_steps", "device", "num_workers", "eval_every", "resume")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """One training run on one fold. Defaults: the paper's optimiser (section III-A)."""
-
-    model: str = "agn"  # registry name (vtmodels.registry.MODELS)
-    modality: str | None = None  # replaces the model's modality (agn + ft+tactile = agn-t)
-    affordances: tuple[str, ...] | None = None  # None: every affordance the data has
-    setting: str = "seen"  # seen | unseen
-    fold: int = 0
-    k: int = 5  # supports per episode
-    epochs: int = 1000  # the paper's figure; see vt eval's budgets for what fits a laptop
-    max_steps: int | None = None  # stop after this many optimiser steps in all (None: no cap)
-    max_steps_per_epoch: int | None = None  # at most this many batches per epoch (None: all)
-    batch_size: int = 32  # episodes per step and process
-    recipe: str = DEFAULT_RECIPE  # training recipe (RECIPES): optimiser, schedule, model fields
-    lr: float | None = None  # None: the recipe's
-    weight_decay: float | None = None  # None: the recipe's
-    seed: int = 0
-    augment: bool = True  # horizontal and vertical flips (paper III-A)
-    device: str = "cpu"  # cpu | cuda
-    precision: str = "fp32"  # fp32 | bf16
-    num_workers: int = 0  # DataLoader worker processes
-    eval_every: int = 1  # loss on the fold's test episodes every N epochs (0: never)
-    keep_checkpoints: int = 2  # newest epoch folders kept (0: keep all)
-    tiny: bool = False  # the model's tiny() size (tests)
-    model_overrides: tuple[tuple[str, Any], ...] = ()  # extra config fields, (name, value) pairs
-    resume: bool = False  # continue the run in the output folder
-
-    def __post_init__(self) -> None:
-        if self.setting not in SETTINGS:
-            raise VtError(f"setting {self.setting!r} is not one of {', '.join(SETTINGS)}")
-        if self.modality is not None and self.modality not in MODALITIES:
-            raise VtError(f"modality {self.modality!r} is not one of {', '.join(MODALITIES)}")
-        if self.precision not in PRECISIONS:
-            raise VtError(f"precision {self.precision!r} is not one of {', '.join(PRECISIONS)}")
-        if self.device not in ("cpu", "cuda"):
-            raise VtError(f"device {self.device!r} is not one of cpu, cuda")
-        for name in ("epochs", "batch_size", "k"):
-            if getattr(self, name) < 1:
-                raise VtError(f"{name} = {getattr(self, name)}: expected at least 1")
-        for name in ("max_steps", "max_steps_per_epoch"):
-            v = getattr(self, name)
-            if v is not None and v < 1:
-                raise VtError(f"{name} = {v}: expected at least 1 (or none)")
-        for a in self.affordances or ():
-            if a not in AFFORDANCES:
-                raise VtError(f"affordance {a!r} is not one of {', '.join(AFFORDANCES)}")
-        training_recipe(self.recipe)
-
-    @property
-    def training_recipe(self) -> TrainingRecipe:
-        """The recipe with this run's ``lr`` / ``weight_decay`` where they are given."""
-        r = training_recipe(self.recipe)
-        lr = r.lr if self.lr is None else self.lr
-        weight_decay = r.weight_decay if self.weight_decay is None else self.weight_decay
-        return dataclasses.replace(r, lr=lr, weight_decay=weight_decay)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["affordances"] = None if self.affordances is None else list(self.affordances)
-        d["model_overrides"] = {k: v for k, v in self.model_overrides}
-        return d
-
-
-# --------------------------------------------------------------------------------------------
-# The loop
-
-
-def to_device(batch: Batch, device: torch.device, channels_last: bool = False) -> Batch:
-    """The batch on ``device``; with ``channels_last`` the images are laid out NHWC, the support
-    images so that their (B·K, 3, H, W) view inside the model is channels-last too."""
-    out = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-    if channels_last:
-        out["query_image"] = out["query_image"].contiguous(memory_format=torch.channels_last)
-        s = out["support_image"]  # (B, K, 3, H, W) stored as (B, K, H, W, 3)
-        out["support_image"] = s.permute(0, 1, 3, 4, 2).contiguous().permute(0, 1, 4, 2, 3)
-    return out
-
-
-def autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager[Any]:
-    """bf16 autocast for ``precision="bf16"``, else nothing."""
-    if precision == "bf16":
-        return torch.autocast(device.type, dtype=torch.bfloat16)
-    return contextlib.nullcontext()
-
-
-def is_channels_last(model: torch.nn.Module) -> bool:
-    """Whether the model's convolution weights are laid out channels-last (NHWC): its first
-    spatial kernel with more than one input channel tells."""
-    for p in model.parameters():
-        if p.dim() == 4 and p.shape[1] > 1 and p.shape[2] * p.shape[3] > 1:
-            return p.is_contiguous(memory_format=torch.channels_last) and not p.is_contiguous()
-    return False
-
-
-@dataclass
-class MetricSums:
-    """Running sums of per-batch metrics weighted by batch size (a mean over episodes)."""
-
-    sums: dict[str, float] = dataclasses.field(default_factory=dict)
-    count: int = 0
-
-    def add(self, metrics: dict[str, float], n: int) -> None:
-        for k, v in metrics.items():
-            self.sums[k] = self.sums.get(k, 0.0) + v * n
-        self.count += n
-
-    def means(self) -> dict[str, float]:
-        return {k: v / self.count for k, v in self.sums.items()} if self.count else {}
-
-    def all_reduced(self) -> MetricSums:
-        """The sums over every process (identity outside torch.distributed)."""
-        if not (dist.is_available() and dist.is_initialized()) or not self.sums:
-            return self
-        keys = sorted(self.sums)
-        t = torch.tensor([self.sums[k] for k in keys] + [float(self.count)], dtype=torch.float64)
-        dist.all_reduce(t)
-        return MetricSums({k: float(v) for k, v in zip(keys, t[:-1], strict=True)}, int(t[-1]))
-
-
-def train_one_epoch(
-    model: AffordanceModel,
-    loader: Iterable[Batch],
-    optimizer: torch.optim.Optimizer,
-    *,
-    device: torch.device,
-    precision: str = "fp32",
-    trainee: torch.nn.Module | None = None,
-    start: int = 0,
-    stop: int | None = None,
-    sums: MetricSums | None = None,
-    on_step: Callable[[dict[str, float]], None] | None = None,
-    lr_at: Callable[[int], float] | None = None,
-    first_step: int = 0,
-) -> MetricSums:
-    """Optimise on batches ``start .. stop - 1`` of ``loader`` (all by default); returns the
-    running metric sums (added to ``sums`` when given).
-
-    One step: ``loss = model.loss_from_outputs(trainee(batch), batch)``, backward, optimiser
-    step. ``trainee`` is the module called for the forward pass (a DistributedDataParallel
-    wrapper of ``model``, so that gradients are averaged across processes), else ``model``.
-    ``lr_at(step)`` sets every group's learning rate before each step, ``step`` counting from
-    ``first_step`` (the run's optimiser steps before this call).
-    """
-    trainee = trainee if trainee is not None else model
-    sums = sums if sums is not None else MetricSums()
-    channels_last = is_channels_last(model)  # lay the batch out as the weights are
-    model.train()
-    for i, batch in enumerate(loader):
-        if stop is not None and i >= stop:
-            break
-        if i < start:
-            continue
-        if lr_at is not None:
-            lr = lr_at(first_step + i - start)
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-        batch = to_device(batch, device, channels_last)
-        with autocast(device, precision):
-            out = trainee(batch)
-        loss, metrics = model.loss_from_outputs(out, batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        sums.add(metrics, int(batch["label"].shape[0]))
-        if on_step is not None:
-            on_step(metrics)
-    return sums
-
-
-@torch.no_grad()
-def evaluate_loss(
-    model: AffordanceModel,
-    loader: Iterable[Batch],
-    *,
-    device: torch.device,
-    precision: str = "fp32",
-) -> dict[str, float]:
-    """Mean loss terms over every episode of ``loader`` (eval mode, no gradient)."""
-    model.eval()
-    sums = MetricSums()
-    for batch in loader:
-        batch = to_device(batch, device, is_channels_last(model))
-        with autocast(device, precision):
-            out = model(batch)
-        _, metrics = model.loss_from_outputs(out, batch)
-        sums.add(metrics, int(batch["label"].shape[0]))
-    return sums.means()
-
-
-# --------------------------------------------------------------------------------------------
-# Optimiser state as safetensors + JSON
-
-
-def optimizer_state(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict]:
-    """``optimizer.state_dict()`` split into tensors (``state.{param}.{key}``) and JSON."""
-    sd = optimizer.state_dict()
-    tensors: dict[str, torch.Tensor] = {}
-    scalars: dict[str, Any] = {}
-    for idx, entry in sd["state"].items():
-        for key, value in entry.items():
-            if torch.is_tensor(value):
-                tensors[f"state.{idx}.{key}"] = value
-            else:
-                scalars[f"state.{idx}.{key}"] = value
-    groups = [
-        {k: list(v) if isinstance(v, tuple) else v for k, v in g.items()}
-        for g in sd["param_groups"]
-    ]
-    return tensors, {"param_groups": groups, "scalars": scalars}
-
-
-def load_optimizer_state(
-    optimizer: torch.optim.Optimizer, tensors: dict[str, torch.Tensor], meta: dict[str, Any]
-) -> None:
-    """Inverse of :func:`optimizer_state`; VtError when a moment does not fit its parameter."""
-    params = [p for g in optimizer.param_groups for p in g["params"]]
-    state: dict[int, dict[str, Any]] = {}
-    for name, value in [*tensors.items(), *meta["scalars"].items()]:
-        _, idx, key = name.split(".", 2)
-        i = int(idx)
-        if not 0 <= i < len(params) or (
-            key.startswith("exp_avg") and tuple(value.shape) != tuple(params[i].shape)
-        ):
-            raise VtError(
-                f"optimizer state {name} does not fit the model's parameters: the checkpoint is "
-                "not from this run; start a new run"
-            )
-        state.setdefault(i, {})[key] = value
-    groups = [
-        {k: tuple(v) if k == "betas" else v for k, v in g.items()} for g in meta["param_groups"]
-    ]
-    optimizer.load_state_dict({"state": state, "param_groups": groups})
-
-
-def weights_digest(model: torch.nn.Module) -> str:
-    """sha256 over the model's parameters (names, shapes and fp32 bytes, in order)."""
-    h = hashlib.sha256()
-    for name, t in model.state_dict().items():
-        h.update(name.encode())
-        h.update(str(tuple(t.shape)).encode())
-        h.update(t.detach().to("cpu", torch.float32).contiguous().numpy().tobytes())
-    return h.hexdigest()
-
-
 # --------------------------------------------------------------------------------------------
 # A whole run
-
-
-@dataclass
-class TrainerState:
-    """Where a run stands: ``epoch`` epochs complete, ``step_in_epoch`` batches of the next."""
-
-    epoch: int = 0
-    step_in_epoch: int = 0
-    global_step: int = 0
-    train_s: float = 0.0
-    history: list[dict[str, Any]] = dataclasses.field(default_factory=list)
-    partial: dict[str, Any] = dataclasses.field(default_factory=dict)  # MetricSums of the epoch
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
 
 
 def _distributed(device: str) -> tuple[int, int, torch.device, bool]:
@@ -438,47 +155,6 @@ def _identity(cfg: TrainConfig, splits: Splits, world: int) -> dict[str, Any]:
     }
 
 
-def _read_trainer(folder: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
-    try:
-        trainer = json.loads((folder / f"{TRAINER_FILE}.json").read_text(encoding="utf-8"))
-        tensors = load_file(str(folder / f"{OPTIMIZER_FILE}.safetensors"))
-    except (OSError, ValueError, SafetensorError) as e:
-        raise VtError(
-            f"{folder}: cannot resume from this checkpoint ({e}); delete the folder to resume "
-            "from the one before, or start a new run"
-        ) from None
-    return trainer, tensors
-
-
-def _plot_curve(history: list[dict[str, Any]], path: Path, title: str) -> None:
-    """Training and test loss per epoch as a PNG (matplotlib, Agg backend)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
-    epochs = [h["epoch"] for h in history]
-    for key, style in (
-        ("train_loss", "-"),
-        ("test_loss", "-"),
-        ("train_bce", ":"),
-        ("test_bce", ":"),
-    ):
-        pts = [(e, h[key]) for e, h in zip(epochs, history, strict=True) if h.get(key) is not None]
-        if pts:
-            ax.plot(*zip(*pts, strict=True), style, label=key.replace("_", " "), marker=".")
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("loss")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-
-
 def _planned_steps(cfg: TrainConfig, n_batches: int) -> int:
     per_epoch = min(n_batches, cfg.max_steps_per_epoch or n_batches)
     total = per_epoch * cfg.epochs
@@ -546,7 +222,7 @@ def _train(
     recipe = cfg.training_recipe
     optimizer = make_optimizer(model, recipe)
     identity = _identity(cfg, splits, world)
-    state = _start_or_resume(out, cfg, identity, model, optimizer, device)
+    state = start_or_resume(out, cfg, identity, model, optimizer, device)
     trainee: torch.nn.Module = model
     if world > 1:
         trainee = DistributedDataParallel(
@@ -641,7 +317,7 @@ def _train(
         _share_buffers(model, world)
         digests = _rank_digests(model, world)
         if writer:
-            _write_checkpoint(
+            write_checkpoint(
                 out, model, optimizer, state, base_meta, record, identity, digests, cfg
             )
         if world > 1:
@@ -684,50 +360,6 @@ def _test_loader(
     return episode_loader(data, cfg.batch_size, False, cfg.seed)
 
 
-def _start_or_resume(
-    out: Path,
-    cfg: TrainConfig,
-    identity: dict[str, Any],
-    model: AffordanceModel,
-    optimizer: torch.optim.Optimizer,
-    device: torch.device,
-) -> TrainerState:
-    folders = epoch_folders(out)
-    if not folders:
-        return TrainerState()
-    if not cfg.resume:
-        raise VtError(
-            f"{out}: already holds a training run ({CHECKPOINTS_DIR}/{folders[-1].name}): pass "
-            "--resume to continue it, or choose another output folder"
-        )
-    folder = folders[-1]
-    # Validated like any checkpoint: registered model, config, weights sha256, tensor shapes.
-    saved, _ = load_checkpoint(folder)
-    trainer, tensors = _read_trainer(folder)
-    if trainer.get("identity") != identity:
-        before, now = trainer.get("identity", {}), identity
-        diffs = [
-            f"{k}={before.get('train', {}).get(k)!r} (now {v!r})"
-            for k, v in now["train"].items()
-            if before.get("train", {}).get(k) != v
-        ] + [
-            f"{k} differs"
-            for k in ("dataset_sha256", "split_sha256", "world_size")
-            if before.get(k) != now[k]
-        ]
-        raise VtError(
-            f"{folder}: this run was trained with other settings ({'; '.join(diffs) or 'format'}):"
-            " resume with the same options, or choose another output folder"
-        )
-    model.load_state_dict(saved.state_dict())
-    load_optimizer_state(
-        optimizer, {k: v.to(device) for k, v in tensors.items()}, trainer["optimizer"]
-    )
-    s = trainer["state"]
-    log.info("resuming %s at epoch %d, step %d", out, s["epoch"], s["global_step"])
-    return TrainerState(**s)
-
-
 def _share_buffers(model: torch.nn.Module, world: int) -> None:
     """Rank 0's buffers (batch-norm running statistics) on every rank. DistributedDataParallel
     broadcasts them before each forward pass, but the last pass updates each rank's own from its
@@ -747,51 +379,6 @@ def _rank_digests(model: torch.nn.Module, world: int) -> list[str]:
     if len(set(gathered)) != 1:
         raise RuntimeError(f"data-parallel ranks hold different weights: {gathered}")
     return [str(g) for g in gathered]
-
-
-def _write_checkpoint(
-    out: Path,
-    model: AffordanceModel,
-    optimizer: torch.optim.Optimizer,
-    state: TrainerState,
-    base_meta: dict[str, Any],
-    record: dict[str, Any],
-    identity: dict[str, Any],
-    digests: list[str],
-    cfg: TrainConfig,
-) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    tensors, opt_meta = optimizer_state(optimizer)
-    complete = state.step_in_epoch == 0
-    label = state.epoch if complete else state.epoch + 1
-    folder = out / CHECKPOINTS_DIR / f"epoch_{label:04d}"
-    meta = {
-        **base_meta,
-        "epoch": state.epoch,
-        "epoch_complete": complete,
-        "step": state.global_step,
-        "metrics": {k: v for k, v in record.items() if k not in ("epoch", "step")},
-        "train_s": state.train_s,
-        "rank_weights_sha256": digests,
-        "created_utc": utc_now(),
-    }
-    trainer = {"identity": identity, "state": state.to_dict(), "optimizer": opt_meta}
-    save_checkpoint(
-        folder,
-        model,
-        meta,
-        extra_tensors={OPTIMIZER_FILE: tensors},
-        extra_json={TRAINER_FILE: trainer},
-    )
-    publish_checkpoint(folder, out)
-    write_json_atomic(out / "history.json", state.history)
-    if state.history:
-        _plot_curve(
-            state.history, out / "curve.png", f"{base_meta['model']} {cfg.setting} fold {cfg.fold}"
-        )
-    if cfg.keep_checkpoints:
-        for old in epoch_folders(out)[: -cfg.keep_checkpoints]:
-            shutil.rmtree(old, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------------------------
