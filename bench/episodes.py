@@ -19,9 +19,10 @@ import time
 import numpy as np
 import torch
 
-from vtdata.episodes import EpisodeDataset, TouchStats, episode_loader
+from vtdata.episodes import EpisodeDataset, episode_loader
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset
+from vtdata.touch import TouchStats
 
 
 def synthetic_vtgp(seed: int = 0, scale: float = 1.0) -> Dataset:

@@ -39,11 +39,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from vtdata.episodes import EpisodeDataset, TouchStats, episode_loader, make_eval_episodes
+from vtdata.episodes import EpisodeDataset, episode_loader, make_eval_episodes
 from vtdata.schema import AFFORDANCES
 from vtdata.sim import simulate
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
+from vtdata.touch import TouchStats
 from vtmodels import reference
 from vtmodels.agn import pixel_auroc
 from vtmodels.metrics import auroc

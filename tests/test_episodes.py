@@ -17,22 +17,18 @@ from torch.utils.data import DataLoader
 from tests.test_splits import catalogue_dataset, check_split_rules
 from vtdata import schema as S
 from vtdata.episodes import (
-    MODALITIES,
-    TOUCH_DIM,
     EpisodeDataset,
     EpisodeList,
     EpisodeSampler,
-    TouchStats,
     episode_loader,
-    flip_angles,
-    flip_points,
     make_eval_episodes,
-    touch_vectors,
 )
 from vtdata.errors import VtError
+from vtdata.flips import flip_angles, flip_points
 from vtdata.sim import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
+from vtdata.touch import MODALITIES, TOUCH_DIM, TouchStats, touch_vectors
 
 BATCH_KEYS = {
     "query_image": (3, 88, 88),

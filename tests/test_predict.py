@@ -16,9 +16,10 @@ import torch
 
 from tests.conftest import make_dataset
 from tests.test_zoo import run_vt
-from vtdata.episodes import EpisodeDataset, EpisodeList, TouchStats, episode_loader
+from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import write_dataset
+from vtdata.touch import TouchStats
 from vtmodels.checkpoint import load_checkpoint
 from vtmodels.overlay import affordance_overlay
 from vtmodels.train import train

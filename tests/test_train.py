@@ -15,11 +15,12 @@ from safetensors.torch import load_file
 
 from tests.conftest import make_dataset
 from tests.test_models import one_torch_thread
-from vtdata.episodes import EpisodeDataset, TouchStats, episode_loader
+from vtdata.episodes import EpisodeDataset, episode_loader
 from vtdata.errors import VtError
 from vtdata.sim import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels, write_dataset
+from vtdata.touch import TouchStats
 from vtmodels.checkpoint import epoch_folders, load_checkpoint
 from vtmodels.predict import predict_batches, predict_maps
 from vtmodels.train import resolve_model, train, train_from_files

@@ -11,16 +11,17 @@ Paper section III-A, DESIGN section 6. An *episode* is
   manipulation location as a filled disk of radius :data:`schema.MASK_RADIUS_PX` px, green
   ``(0, 1, 0)`` when the support succeeded for ``a`` and red ``(1, 0, 0)`` when it failed; its
   exploration mask (the sample's own mask, else the same disk) is the attention target, and its
-  touch vector is standardised with statistics of the fold's training part only.
+  touch vector (:mod:`vtdata.touch`) is standardised with statistics of the fold's training
+  part only.
 
 Training draws fresh supports every epoch from ``(seed, epoch)`` (:meth:`EpisodeDataset.set_epoch`);
 evaluation uses a fixed :class:`EpisodeList` per (fold, setting, k), saved as JSON with its sha256,
 so that every model is scored on the same episodes.
 
-**Flips** (``augment=True``; paper III-A "horizontal and vertical flips") are symmetries of the
-whole episode, drawn once per episode and applied to the query and every support alike. Pixel
-centres sit at integer coordinates (the convention of :func:`vtdata.store.disk_masks`), so for an
-image of ``H`` rows and ``W`` columns
+**Flips** (``augment=True``; paper III-A "horizontal and vertical flips"; :mod:`vtdata.flips`)
+are symmetries of the whole episode, drawn once per episode and applied to the query and every
+support alike. Pixel centres sit at integer coordinates (the convention of
+:func:`vtdata.store.disk_masks`), so for an image of ``H`` rows and ``W`` columns
 
 * horizontal flip (columns reversed): ``x -> W - 1 - x``, ``angle -> pi - angle``;
 * vertical flip (rows reversed): ``y -> H - 1 - y``, ``angle -> -angle``;
@@ -73,228 +74,24 @@ from torch.utils.data import Dataset as TorchDataset
 from vtdata import schema as S
 from vtdata.atomic import write_text_atomic
 from vtdata.errors import VtError
+from vtdata.flips import (
+    MIRRORED_AFFORDANCE,
+    flip_angles,
+    flip_points,
+    ft_flip_signs,
+    onto_axis,
+    single_flips_keep_axis,
+)
 from vtdata.protocol import closing_axis
 from vtdata.splits import canonical_json
 from vtdata.store import Dataset, affordance_labels, disk_masks, exploration_masks
+from vtdata.touch import TOUCH_DIM, TouchStats, as_index, check_modality, touch_vectors
 
 log = logging.getLogger(__name__)
 
-MODALITIES = ("none", "ft", "tactile", "ft+tactile")
-TOUCH_DIM = {"none": 0, "ft": 6, "tactile": S.TACTILE_DIM, "ft+tactile": 6 + S.TACTILE_DIM}
-# The tactile vector is the mid frame (holding after the lift / mid-push): the paper's
-# "48-dimensional tactile data" is one frame of 16 taxels x (x, y, z).
-TACTILE_FRAME = S.TACTILE_FRAMES.index("mid")
-# Components whose training std is below this (N or N·m) carry no information; they are scaled by 1
-# instead of by ~0 (as sklearn's StandardScaler does for zero variance), so standardisation never
-# divides by zero and a constant component stays in its own unit.
-STD_FLOOR = 1e-6
 POSITIVE_RGB = (0.0, 1.0, 0.0)  # support succeeded for the queried affordance
 NEGATIVE_RGB = (1.0, 0.0, 0.0)  # support failed for the queried affordance
 EPISODES_FORMAT = 1
-# The wrist F/T (Fx Fy Fz Tx Ty Tz, tool frame) of the mirrored scene, tool x mirrored with it.
-FT_MIRROR = np.array([1, -1, 1, -1, 1, -1], dtype=np.float32)
-# The same wrench read by the tool turned by pi about its z axis (x and y reversed).
-FT_TURN = np.array([-1, -1, 1, -1, -1, 1], dtype=np.float32)
-# One flip swaps the rotational affordances: index of each affordance in the mirrored scene.
-MIRRORED_AFFORDANCE = np.array(
-    [S.AFFORDANCES.index(a) for a in ("grasp", "push_translate", "push_ccw", "push_cw")]
-)
-
-
-# --------------------------------------------------------------------------------------------
-# Touch vectors and their statistics
-
-
-def _check_modality(modality: str) -> None:
-    if modality not in MODALITIES:
-        raise VtError(f"modality {modality!r} is unknown: expected one of {', '.join(MODALITIES)}")
-
-
-def _as_index(ds: Dataset, index: np.ndarray | Sequence[int]) -> np.ndarray:
-    """``index`` as unique int64 sample indices of ``ds`` (order kept), or a VtError."""
-    idx = np.asarray(index)
-    if idx.ndim != 1 or (idx.size and idx.dtype.kind not in "iu"):
-        raise VtError(f"sample index has shape {idx.shape} and dtype {idx.dtype}, expected int [n]")
-    idx = idx.astype(np.int64)
-    if idx.size and (idx.min() < 0 or idx.max() >= ds.n_samples):
-        raise VtError(
-            f"dataset {ds.name!r}: sample index holds values outside [0, {ds.n_samples}):"
-            " was the split made for another dataset?"
-        )
-    if np.unique(idx).size != idx.size:
-        raise VtError(f"dataset {ds.name!r}: sample index holds repeated samples")
-    return idx
-
-
-def _recorded(
-    ds: Dataset, idx: np.ndarray, field_path: str, values: np.ndarray, modality: str
-) -> np.ndarray:
-    """``values`` as float32, or a VtError when a sample's reading was not recorded (NaN)."""
-    values = np.asarray(values, dtype=np.float32)
-    bad = ~np.isfinite(values).all(axis=1)
-    if bad.any():
-        others = "none" if field_path == S.FT.path else "ft or none"
-        raise VtError(
-            f"dataset {ds.name!r}: {field_path} is not recorded (NaN) for {int(bad.sum())} of"
-            f" {idx.size} samples (first: sample {int(idx[np.argmax(bad)])}), but modality"
-            f" {modality!r} needs it: choose modality {others}"
-        )
-    return values
-
-
-def touch_vectors(ds: Dataset, index: np.ndarray | Sequence[int], modality: str) -> np.ndarray:
-    """Raw touch vectors of the samples at ``index``, float32 ``[n, TOUCH_DIM[modality]]``.
-
-    ``ft``: ``/samples/ft`` (Fx Fy Fz in N, Tx Ty Tz in N·m). ``tactile``: the mid frame of
-    ``/samples/tactile`` (16 taxels x (x, y, z), N). ``ft+tactile``: their concatenation, F/T
-    first. ``none``: an empty vector. Raises :class:`VtError` when a requested reading is NaN
-    (not recorded, e.g. tactile on YCBUSR).
-    """
-    _check_modality(modality)
-    idx = _as_index(ds, index)
-    parts: list[np.ndarray] = []
-    if modality in ("ft", "ft+tactile"):
-        parts.append(_recorded(ds, idx, S.FT.path, ds.ft[idx], modality))
-    if modality in ("tactile", "ft+tactile"):
-        parts.append(_recorded(ds, idx, S.TACTILE.path, ds.tactile[idx, TACTILE_FRAME], modality))
-    if not parts:
-        return np.zeros((idx.size, 0), dtype=np.float32)
-    return np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
-
-
-@dataclass(frozen=True)
-class TouchStats:
-    """Per-component mean and scale of the touch vector, fitted on a fold's training part only.
-
-    ``standardize(x) = (x - mean) / std`` with ``std`` the population standard deviation (ddof 0)
-    of the training samples, replaced by 1 where it is below :data:`STD_FLOOR`. Shapes ``[D]``,
-    float32, units of the components (N, N·m). Stored with every checkpoint (:meth:`to_dict`).
-    """
-
-    mean: np.ndarray  # float32 [D]
-    std: np.ndarray  # float32 [D]
-
-    @property
-    def dim(self) -> int:
-        return int(self.mean.shape[0])
-
-    @classmethod
-    def fit(cls, ds: Dataset, train_index: np.ndarray | Sequence[int], modality: str) -> TouchStats:
-        """Statistics of :func:`touch_vectors` over ``train_index`` (the fold's training part)."""
-        x = touch_vectors(ds, train_index, modality).astype(np.float64)
-        if x.shape[0] == 0:
-            raise VtError(
-                f"dataset {ds.name!r}: the training part is empty, cannot fit touch stats"
-            )
-        mean = x.mean(axis=0)
-        std = x.std(axis=0)
-        std = np.where(std < STD_FLOOR, 1.0, std)
-        return cls(mean=mean.astype(np.float32), std=std.astype(np.float32))
-
-    def standardize(self, x: np.ndarray) -> np.ndarray:
-        """``(x - mean) / std``, float32 ``[n, D]``."""
-        x = np.asarray(x, dtype=np.float32)
-        if x.ndim != 2 or x.shape[1] != self.dim:
-            raise VtError(
-                f"touch vectors have shape {x.shape}, these statistics expect [n, {self.dim}]"
-            )
-        return ((x - self.mean) / self.std).astype(np.float32)
-
-    def to_dict(self) -> dict[str, list[float]]:
-        """JSON-able form; :meth:`from_dict` restores the float32 values exactly."""
-        return {
-            "mean": self.mean.astype(np.float32).tolist(),
-            "std": self.std.astype(np.float32).tolist(),
-        }
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> TouchStats:
-        try:
-            mean = np.asarray(d["mean"], dtype=np.float32).reshape(-1)
-            std = np.asarray(d["std"], dtype=np.float32).reshape(-1)
-        except (KeyError, TypeError, ValueError) as e:
-            raise VtError(
-                f"touch statistics: expected {{'mean': [...], 'std': [...]}} ({e})"
-            ) from None
-        if mean.shape != std.shape:
-            raise VtError(f"touch statistics: mean has {mean.size} values, std {std.size}")
-        if not (np.isfinite(mean).all() and np.isfinite(std).all() and (std > 0).all()):
-            raise VtError("touch statistics: mean and std must be finite and std positive")
-        return cls(mean=mean, std=std)
-
-
-# --------------------------------------------------------------------------------------------
-# Flips
-
-
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Angles wrapped to ``[-pi, pi)``, float32."""
-    a = np.asarray(angle, dtype=np.float64)
-    return (np.mod(a + np.pi, 2 * np.pi) - np.pi).astype(np.float32)
-
-
-def flip_points(
-    points: np.ndarray,
-    horizontal: bool | np.ndarray,
-    vertical: bool | np.ndarray,
-    size: tuple[int, int],
-) -> np.ndarray:
-    """Points ``[..., 2]`` (x = column, y = row) after the flips: ``x -> W-1-x``, ``y -> H-1-y``.
-
-    ``horizontal``/``vertical``: one bool, or bools broadcastable to ``points[..., 0]``. float32.
-    """
-    h, w = size
-    p = np.array(points, dtype=np.float32, copy=True)
-    p[..., 0] = np.where(horizontal, (w - 1) - p[..., 0], p[..., 0])
-    p[..., 1] = np.where(vertical, (h - 1) - p[..., 1], p[..., 1])
-    return p
-
-
-def flip_angles(
-    angle: np.ndarray, horizontal: bool | np.ndarray, vertical: bool | np.ndarray
-) -> np.ndarray:
-    """Angles (rad) after the flips: horizontal ``a -> pi - a``, vertical ``a -> -a``, wrapped to
-    ``[-pi, pi)``. ``horizontal``/``vertical``: bools broadcastable to ``angle``. float32."""
-    a = np.asarray(angle, dtype=np.float64)
-    a = np.where(horizontal, np.pi - a, a)
-    a = np.where(vertical, -a, a)
-    return wrap_angle(a)
-
-
-def single_flips_keep_axis(axis: float | None) -> bool:
-    """Whether one horizontal or one vertical flip maps a fixed closing axis onto itself (the
-    axis lies at a multiple of pi/2); True without a fixed axis (angles are then flipped)."""
-    if axis is None:
-        return True
-    q = float(axis) / (np.pi / 2)
-    return abs(q - round(q)) < 1e-6
-
-
-def onto_axis(
-    angle: np.ndarray, grasp: bool | np.ndarray, axis: float | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Flipped grasp angles back onto the dataset's fixed closing ``axis`` (None: unchanged).
-
-    A flip that reverses the axis gives the same grasp with the tool turned by pi. Returns
-    (turned: bool ``[...]``, the grasps at that turn; angles float32 ``[...]``, grasps at
-    ``axis``)."""
-    angle = np.asarray(angle, dtype=np.float32)
-    grasp = np.broadcast_to(np.asarray(grasp, dtype=bool), angle.shape)
-    if axis is None:
-        return np.zeros(angle.shape, dtype=bool), angle
-    off = np.abs(wrap_angle(angle.astype(np.float64) - axis))  # 0 or pi for a kept axis
-    turned = grasp & (off > np.pi / 2)
-    return turned, np.where(grasp, wrap_angle(np.array(axis)), angle).astype(np.float32)
-
-
-def ft_flip_signs(odd: bool | np.ndarray, turned: bool | np.ndarray) -> np.ndarray:
-    """Per-component signs ``[..., 6]`` that take the recorded F/T to the flipped episode's:
-    :data:`FT_MIRROR` where the scene was mirrored (``odd``: one flip, not two), times
-    :data:`FT_TURN` where the grasp was turned back onto its fixed axis (:func:`onto_axis`)."""
-    odd = np.asarray(odd, dtype=bool)[..., None]
-    turned = np.asarray(turned, dtype=bool)[..., None]
-    one = np.ones(6, dtype=np.float32)
-    return np.where(odd, FT_MIRROR, one) * np.where(turned, FT_TURN, one)
 
 
 # --------------------------------------------------------------------------------------------
@@ -458,7 +255,7 @@ def make_eval_episodes(
     """
     if k < 1:
         raise VtError(f"k = {k}: an episode needs at least one support")
-    idx = _as_index(ds, index)
+    idx = as_index(ds, index)
     labels = affordance_labels(ds.action[idx], ds.outcome[idx])
     query_pos, aff = _episode_pairs(labels, _affordance_indices(ds, affordances))
     supports = _draw_supports(ds, idx, query_pos, k, np.random.default_rng(seed))
@@ -515,7 +312,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         seed: int = 0,
         episodes: EpisodeList | None = None,
     ) -> None:
-        _check_modality(modality)
+        check_modality(modality)
         if k < 1:
             raise VtError(f"k = {k}: an episode needs at least one support")
         if stats.dim != TOUCH_DIM[modality]:
@@ -524,7 +321,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
                 f" {TOUCH_DIM[modality]}: fit them with the same modality"
             )
         self.ds = ds
-        self.index = _as_index(ds, index)
+        self.index = as_index(ds, index)
         self.k = k
         self.modality = modality
         self.augment = augment

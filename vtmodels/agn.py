@@ -108,9 +108,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vtdata.episodes import MODALITIES, TOUCH_DIM
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES, IMAGE_SIZE
+from vtdata.touch import MODALITIES, TOUCH_DIM
 
 FEATURE_GRID = IMAGE_SIZE // 8  # 88 -> 44 -> 22 -> 11 after three 2x2 max poolings
 QUERY_PATHWAYS = ("spatial", "tiled")

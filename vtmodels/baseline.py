@@ -31,9 +31,9 @@ from dataclasses import dataclass, replace
 import torch
 from torch import nn
 
-from vtdata.episodes import MODALITIES, TOUCH_DIM
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES
+from vtdata.touch import MODALITIES, TOUCH_DIM
 from vtmodels.agn import (
     FEATURE_GRID,
     UPSAMPLE_KERNELS,

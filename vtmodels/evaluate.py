@@ -70,13 +70,11 @@ import numpy as np
 import torch
 
 from vtdata.atomic import write_text_atomic
-from vtdata.episodes import (
-    EpisodeList,
-    touch_vectors,
-)
+from vtdata.episodes import EpisodeList
 from vtdata.errors import VtError
 from vtdata.splits import Splits, load_splits, make_splits, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
+from vtdata.touch import touch_vectors
 from vtmodels.budgets import (
     BUDGETS,
     QUICKSTART_FOLDS,

@@ -56,17 +56,11 @@ from vtdata import schema as S
 from vtdata.atomic import temp_beside, write_text_atomic
 from vtdata.contact_sheet import config_index
 from vtdata.convert.imaging import resize_area, scale_points
-from vtdata.episodes import (
-    TACTILE_FRAME,
-    TOUCH_DIM,
-    EpisodeDataset,
-    EpisodeList,
-    TouchStats,
-    episode_loader,
-)
+from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader
 from vtdata.errors import VtError
 from vtdata.jsonfile import read_json
 from vtdata.store import Dataset, affordance_labels
+from vtdata.touch import TACTILE_FRAME, TOUCH_DIM, TouchStats
 from vtmodels import overlay
 from vtmodels.checkpoint import META_FILE, VtCheckpointError, checkpoint_folder, load_checkpoint
 from vtmodels.registry import MODELS, AffordanceModel

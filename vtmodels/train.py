@@ -50,15 +50,11 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
 from vtdata import __version__
-from vtdata.episodes import (
-    EpisodeDataset,
-    TouchStats,
-    episode_loader,
-    make_eval_episodes,
-)
+from vtdata.episodes import EpisodeDataset, episode_loader, make_eval_episodes
 from vtdata.errors import VtError
 from vtdata.splits import Splits, load_splits, make_splits, splits_from_dict, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
+from vtdata.touch import TouchStats
 from vtmodels.recipes import TrainingRecipe
 from vtmodels.registry import (
     AffordanceModel,

@@ -8,12 +8,10 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from vtdata.episodes import (
-    MODALITIES,
-)
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES
 from vtdata.splits import SETTINGS
+from vtdata.touch import MODALITIES
 from vtmodels.recipes import DEFAULT_RECIPE, TrainingRecipe, training_recipe
 
 PRECISIONS = ("fp32", "bf16")

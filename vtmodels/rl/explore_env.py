@@ -401,7 +401,7 @@ class ModelAffordanceMap:
     """
 
     def __init__(self, model: Any, meta: dict[str, Any], max_supports: int = 5) -> None:
-        from vtdata.episodes import TouchStats
+        from vtdata.touch import TouchStats
 
         self.model = model.eval()
         self.meta = meta
