@@ -88,7 +88,7 @@ def explorations(
     the first as query.png, the others as the explorations of exp.json (point, success, F/T,
     tactile, angle); the query's true point and outcome are recorded under exp.json's source."""
     from vtdata.store import load_dataset
-    from vtmodels.predict_map import export_explorations
+    from vtmodels.explorations import export_explorations
 
     files = export_explorations(
         load_dataset(dataset), config, out, affordance=affordance, k=k, seed=seed
