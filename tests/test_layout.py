@@ -143,6 +143,19 @@ def test_only_the_cli_imports_the_motion_planning_loop() -> None:
     assert not wrong, "; ".join(wrong)
 
 
+def test_imports_run_downward_from_the_cli_to_the_data() -> None:
+    """``vtdata`` knows nothing of models; the library knows nothing of the CLI."""
+    graph = import_graph()
+    wrong = sorted(
+        f"{m} imports {t}"
+        for m, targets in graph.items()
+        for t in targets
+        if (m.startswith("vtdata") and not t.startswith("vtdata"))
+        or (not m.startswith("vtcli") and t.startswith("vtcli"))
+    )
+    assert not wrong, "; ".join(wrong)
+
+
 def test_no_source_file_over_the_line_limit() -> None:
     long = []
     for folder in LINE_CHECKED:
