@@ -4,7 +4,6 @@ overrides) and where it writes each part in a results folder (see :mod:`vtmodels
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -19,9 +18,6 @@ from vtmodels.registry import model_entry
 from vtmodels.results import (
     SETTINGS,
 )
-
-log = logging.getLogger(__name__)
-
 
 # --------------------------------------------------------------------------------------------
 # Budgets and configuration

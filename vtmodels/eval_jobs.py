@@ -5,7 +5,6 @@ evaluation folder prepared by :mod:`vtmodels.evaluate`, then ``vt eval --collect
 
 from __future__ import annotations
 
-import logging
 import os
 import shlex
 from pathlib import Path
@@ -13,9 +12,6 @@ from pathlib import Path
 from vtdata.errors import VtError
 from vtmodels.eval_config import EvalConfig, run_dir_for
 from vtmodels.evaluate import FoldTask, curve_every, finished, prepare
-
-log = logging.getLogger(__name__)
-
 
 # --------------------------------------------------------------------------------------------
 # Jobs for a cluster scheduler

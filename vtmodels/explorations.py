@@ -30,7 +30,6 @@ resized to 88 x 88 with area interpolation and their points mapped with
 from __future__ import annotations
 
 import json
-import logging
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -49,8 +48,6 @@ from vtdata.jsonfile import read_json
 from vtdata.store import Dataset, affordance_labels
 from vtdata.touch import TACTILE_FRAME
 from vtmodels import overlay
-
-log = logging.getLogger(__name__)
 
 EXPLORATIONS_FORMAT = 1
 TOP_LEVEL_FIELDS = ("vt_explorations", "explorations", "source")

@@ -6,7 +6,6 @@ episode (the predicted map at the query's point), the results dict with the AURO
 
 from __future__ import annotations
 
-import logging
 import os
 import time
 from collections.abc import Sequence
@@ -41,9 +40,6 @@ from vtmodels.results import (
     utc_now,
     write_result,
 )
-
-log = logging.getLogger(__name__)
-
 
 # --------------------------------------------------------------------------------------------
 # Episodes

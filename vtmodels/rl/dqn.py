@@ -38,7 +38,6 @@ the logged file (offline).
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any, NamedTuple
@@ -50,8 +49,6 @@ from torch import nn
 from vtdata import schema as S
 from vtdata.errors import VtError
 from vtmodels.rl.explore_env import N_DIRECTIONS, N_STEP_SIZES, joint_index
-
-log = logging.getLogger(__name__)
 
 MODEL_NAME = "dqn"
 POSITION_RADIUS_PX = S.MASK_RADIUS_PX  # the agent's location is drawn like an exploration disk

@@ -50,7 +50,6 @@ poses). The map is uint8 [88, 88], 0 background.
 
 from __future__ import annotations
 
-import logging
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
@@ -61,8 +60,6 @@ from torch import nn
 
 from vtdata import schema as S
 from vtdata.errors import VtError
-
-log = logging.getLogger(__name__)
 
 MODEL_NAME = "location"
 REGIONS = ("background", "end", "straight", "corner", "junction", "cross")
