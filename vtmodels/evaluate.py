@@ -114,7 +114,7 @@ LEADERBOARD_FILE = "leaderboard.csv"
 
 
 def _train_config(cfg: EvalConfig, model: str, setting: str, fold: int) -> TrainConfig:
-    """The :class:`vtmodels.train.TrainConfig` of one fold under ``cfg`` (resolved). The test
+    """The :class:`vtmodels.train_config.TrainConfig` of one fold under ``cfg`` (resolved). The test
     loss on the training curve is skipped except for the paper budget: scoring is the test."""
     return TrainConfig(
         model=model,

@@ -20,7 +20,7 @@ error per bad field, and example files written from a dataset (``vt explorations
 
 ``image`` paths that are not absolute resolve against the folder of EXP.json. ``ft`` is needed
 by checkpoints of modality ``ft`` and ``ft+tactile``, ``tactile`` by ``tactile`` and
-``ft+tactile`` (the mid frame is the model's 48-d input, :data:`vtdata.episodes.TACTILE_FRAME`);
+``ft+tactile`` (the mid frame is the model's 48-d input, :data:`vtdata.touch.TACTILE_FRAME`);
 a reading the checkpoint does not use may be left out. Any other key is an error (a misspelt
 ``sucess`` would otherwise be ignored silently). Images of any size and format OpenCV reads are
 resized to 88 x 88 with area interpolation and their points mapped with
