@@ -39,24 +39,19 @@ from typing import Any
 import numpy as np
 import torch
 
-from vtdata.episodes import EpisodeDataset, TouchStats, episode_loader, make_eval_episodes
+from vtdata.episodes import EpisodeDataset, episode_loader, make_eval_episodes
 from vtdata.schema import AFFORDANCES
 from vtdata.sim import simulate
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
+from vtdata.touch import TouchStats
 from vtmodels import reference
 from vtmodels.agn import pixel_auroc, table_margin
 from vtmodels.metrics import auroc
 from vtmodels.predict import predict_scores
-from vtmodels.train import (
-    TrainConfig,
-    autocast,
-    is_channels_last,
-    make_optimizer,
-    resolve_model,
-    to_device,
-    train_one_epoch,
-)
+from vtmodels.train import make_optimizer, resolve_model
+from vtmodels.train_config import TrainConfig
+from vtmodels.train_loop import autocast, is_channels_last, to_device, train_one_epoch
 
 K = 5
 FOLD_SEED = 0

@@ -17,16 +17,9 @@ import torch
 
 from tests.test_transitions import FakeSimulator, write_log
 from vtdata.errors import VtError
-from vtmodels.dqn import (
-    BranchQ,
-    DQNConfig,
-    DQNTrainConfig,
-    build_network,
-    load_dqn,
-    td_target,
-    train_dqn,
-)
-from vtmodels.explore_env import (
+from vtmodels.rl.dqn import BranchQ, DQNConfig, build_network, td_target
+from vtmodels.rl.dqn_train import DQNTrainConfig, load_dqn, train_dqn
+from vtmodels.rl.explore_env import (
     DIRECTION_VECTORS,
     DIRECTIONS,
     N_ACTIONS,
@@ -40,13 +33,8 @@ from vtmodels.explore_env import (
     split_joint_index,
     success_reward,
 )
-from vtmodels.transitions import (
-    RandomPolicy,
-    episode_starts,
-    load_transitions,
-    roll_transitions,
-    stack_observations,
-)
+from vtmodels.rl.rollouts import RandomPolicy, episode_starts, roll_transitions, stack_observations
+from vtmodels.rl.transitions import load_transitions
 
 
 def random_observations(cfg: DQNConfig, n: int, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -252,7 +240,7 @@ def random_versus_offline_dqn(
     """Log ``n_poses`` random-policy grasp episodes per configuration, train the tiny DQN offline
     from the file, and return the success rates within the budget (random, DQN) over fresh
     episodes (20 new poses per configuration), with the run's checkpoint.json."""
-    from vtmodels.transitions import write_transitions
+    from vtmodels.rl.transitions import write_transitions
 
     starts = episode_starts(sim.config_names, sim.sample_pose, ["grasp"], n_poses, [1], seed=0)
     log = roll_transitions(env, starts, RandomPolicy())
@@ -301,7 +289,7 @@ def test_offline_dqn_beats_random_in_the_built_in_simulator(
     (measured with the fixed closing axis: 37.3 % against 24.0 %, 3.6 standard errors, from 40
     logged poses per configuration; 20 poses were too few: 26.7 % against 24.0 %)."""
     from vtdata.sim import Simulator
-    from vtmodels.transitions import location_source
+    from vtmodels.rl.rollouts import location_source
 
     sim = Simulator("sim-vtgp")
     env = ExplorationEnv(

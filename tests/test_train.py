@@ -15,21 +15,17 @@ from safetensors.torch import load_file
 
 from tests.conftest import make_dataset
 from tests.test_models import one_torch_thread
-from vtdata.episodes import EpisodeDataset, TouchStats, episode_loader
+from vtdata.episodes import EpisodeDataset, episode_loader
 from vtdata.errors import VtError
 from vtdata.sim import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels, write_dataset
+from vtdata.touch import TouchStats
 from vtmodels.checkpoint import epoch_folders, load_checkpoint
 from vtmodels.predict import predict_batches, predict_maps
-from vtmodels.train import (
-    TrainConfig,
-    evaluate_loss,
-    resolve_model,
-    train,
-    train_from_files,
-    train_one_epoch,
-)
+from vtmodels.train import resolve_model, train, train_from_files
+from vtmodels.train_config import TrainConfig
+from vtmodels.train_loop import evaluate_loss, train_one_epoch
 
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
 ONE_THREAD = {**os.environ, "OMP_NUM_THREADS": "1"}  # for the vt processes the tests start

@@ -157,7 +157,7 @@ class Exploration:
 
 
 # An affordance map source: (query image uint8 [88,88,3], explorations, affordance) -> [88,88] in
-# [0, 1]. The AGN / AGN-T / baseline checkpoints provide one (vtmodels.policy_eval).
+# [0, 1]. The AGN / AGN-T / baseline checkpoints provide one (vtmodels.rl.policy_eval).
 AffordanceMapFn = Callable[[np.ndarray, Sequence[Exploration], str], np.ndarray]
 # A location map source: (image uint8 [88,88,3], object name, pose) -> uint8 [88,88] region labels.
 LocationMapFn = Callable[[np.ndarray, str, np.ndarray], np.ndarray]
@@ -401,7 +401,7 @@ class ModelAffordanceMap:
     """
 
     def __init__(self, model: Any, meta: dict[str, Any], max_supports: int = 5) -> None:
-        from vtdata.episodes import TouchStats
+        from vtdata.touch import TouchStats
 
         self.model = model.eval()
         self.meta = meta
@@ -483,3 +483,11 @@ class ModelAffordanceMap:
         with torch.no_grad():
             out = self.model(batch)["map"]  # (1, 1, 88, 88)
         return out[0, 0].float().cpu().numpy()
+
+
+def simulator_of(ds: Any) -> Any:
+    """The simulator that made a ``vt simulate`` dataset (:meth:`Simulator.from_dataset`: a
+    dataset from another source has none, which is a :class:`VtDataError`)."""
+    from vtdata.sim import Simulator
+
+    return Simulator.from_dataset(ds)
