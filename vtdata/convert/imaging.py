@@ -95,7 +95,7 @@ def sample_image(image: np.ndarray, window: Window, size: int) -> np.ndarray:
     if x0 + window.width > w or y0 + window.height > h:
         raise ValueError(f"the image window ({window.describe()}) exceeds the {w}x{h} px frame")
     part = image[y0 : y0 + window.height, x0 : x0 + window.width]
-    return resize_area(np.ascontiguousarray(part), (size, size))
+    return resize_area(part, (size, size))  # OpenCV reads the window in place (row stride)
 
 
 def sample_points(points: np.ndarray, window: Window, size: int) -> np.ndarray:

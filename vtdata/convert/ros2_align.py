@@ -247,6 +247,9 @@ class Aligner:
     gaps: list[Gap] = field(default_factory=list)
     now: int = -(2**62)
     n_events: int = 0
+    # called with the camera frame an event's trial will take, as the event arrives (the
+    # reader may start cropping it in a worker thread; the trial checks its frame again)
+    prefetch: Callable[[Frame], None] | None = None
     _next_trim: int = -(2**62)
     _wait: int = 0  # tolerance + reorder slack: a trial resolves once the log is this past t_end
 
@@ -286,6 +289,11 @@ class Aligner:
     def add_event(self, t: int, event: Event) -> None:
         self.n_events += 1
         bisect.insort(self.pending, event, key=lambda e: e.t_end)
+        if self.prefetch is not None:
+            cam = self.buffers["image"]
+            j = cam.last_before(event.t_contact, event.t_contact - self.cfg.max_image_age_ns)
+            if j is not None:
+                self.prefetch(cam.items[j])
         self._advance(t)
 
     def _advance(self, t: int) -> None:

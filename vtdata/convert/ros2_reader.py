@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import heapq
 import struct
-import zlib
+import threading
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future
@@ -36,6 +36,10 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, ChunkIndex, Schema
 from mcap.summary import Summary
+
+# zlib's CRC-32, several times faster than most systems' zlib (SIMD): a chunk's CRC covers its
+# uncompressed records, the largest cost of checking a compressed log after decompressing it.
+from zlib_ng.zlib_ng import crc32
 
 from vtdata.errors import VtDataError
 
@@ -56,13 +60,15 @@ KNOWN_OPCODES = frozenset(range(0x01, 0x10))  # Header .. DataEnd
 PRIVATE_OPCODES = 0x80  # and above: user records, skipped by the spec's rule
 FOOTER_RECORD = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
 MAX_CHUNK_BYTES = 4 << 30  # a chunk claiming more uncompressed bytes is damaged (mcap's limit)
+KEPT_CHUNK_BYTES = 64 << 20  # decompressed chunks kept for reading frames again (ChunkRereader)
 
 _HEAD = struct.Struct("<BQ")
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+# a record's opcode and length with, if it is a message, its channel id, sequence and log time
+_RECORD_HEAD = struct.Struct("<BQHIQ")
 
 
 class ChunksUnchecked(Exception):
@@ -89,6 +95,7 @@ class Batch:
     data: list[memoryview] = field(default_factory=list)
     starts: list[int] = field(default_factory=list)  # each payload's offset in the chunk's data
     chunked: bool = False  # from the chunk at ``offset``, which can be read again by offset
+    records: bytes | memoryview = b""  # the chunk's decompressed records (chunked only)
 
 
 @dataclass(frozen=True)
@@ -142,6 +149,17 @@ def _channel(buf: bytes | memoryview, off: int, end: int) -> Channel:
     )
 
 
+_local = threading.local()  # one zstd decompression context per thread, reused
+
+
+def _zstd_decompress(data: memoryview, size: int) -> bytes:
+    dctx = getattr(_local, "zstd", None)
+    if dctx is None:
+        dctx = _local.zstd = zstandard.ZstdDecompressor()
+    out: bytes = dctx.decompress(data, max_output_size=size)
+    return out
+
+
 def unpack_chunk(
     offset: int, body: bytes, check_crc: bool = True
 ) -> tuple[bytes | memoryview, bool]:
@@ -167,7 +185,7 @@ def unpack_chunk(
     data: bytes | memoryview
     try:
         if compression == "zstd":
-            data = zstandard.ZstdDecompressor().decompress(records, max_output_size=size)
+            data = _zstd_decompress(records, size)
         elif compression == "lz4":
             if lz4_frame is None:
                 raise _Damage(offset, "the chunk is lz4-compressed: pip install lz4")
@@ -185,7 +203,7 @@ def unpack_chunk(
             offset, f"the chunk holds {len(data)} bytes uncompressed, its header says {size}"
         )
     if crc != 0 and check_crc:
-        got = zlib.crc32(data)
+        got = crc32(data)
         if got != crc:
             raise _Damage(offset, f"chunk CRC mismatch (stored {crc:#010x}, computed {got:#010x})")
     return data, crc != 0
@@ -193,15 +211,31 @@ def unpack_chunk(
 
 class ChunkRereader:
     """Reads chunks again by offset, so that a camera frame is decoded only once a trial needs
-    it: memory holds the frame's place, not its pixels. Keeps the last two chunks read."""
+    it: memory holds the frame's place, not its pixels. Keeps the chunks handed to :meth:`keep`
+    as they are read (their checks are the reading pass's: see :class:`McapFile`) and those read
+    again, the newest first, up to ``kept_bytes`` (and always the last two): a frame whose chunk
+    is among them is not decompressed a second time."""
 
-    def __init__(self) -> None:
+    def __init__(self, kept_bytes: int = KEPT_CHUNK_BYTES) -> None:
         self._files: dict[Path, IO[bytes]] = {}
         self._chunks: dict[tuple[Path, int], bytes | memoryview] = {}
+        self._kept_bytes = kept_bytes
+        self._n_bytes = 0
+        self.n_read_again = 0  # chunks decompressed a second time
+
+    def keep(self, path: Path, offset: int, data: bytes | memoryview) -> None:
+        """Keep the decompressed records of the chunk at ``offset`` (dropping the oldest)."""
+        key = (path, offset)
+        old = self._chunks.pop(key, None)
+        if old is not None:
+            self._n_bytes -= len(old)
+        self._chunks[key] = data
+        self._n_bytes += len(data)
+        while len(self._chunks) > 2 and self._n_bytes > self._kept_bytes:
+            self._n_bytes -= len(self._chunks.pop(next(iter(self._chunks))))
 
     def payload(self, path: Path, offset: int, start: int, length: int) -> memoryview:
-        key = (path, offset)
-        data = self._chunks.pop(key, None)
+        data = self._chunks.get((path, offset))
         if data is None:
             f = self._files.get(path)
             if f is None:
@@ -217,9 +251,8 @@ class ChunkRereader:
                 raise ValueError(
                     f"{path}: offset {offset}: changed while being converted ({e})"
                 ) from None
-        self._chunks[key] = data
-        while len(self._chunks) > 2:
-            del self._chunks[next(iter(self._chunks))]
+            self.n_read_again += 1
+        self.keep(path, offset, data)
         return memoryview(data)[start : start + length]
 
     def close(self) -> None:
@@ -227,6 +260,7 @@ class ChunkRereader:
             f.close()
         self._files.clear()
         self._chunks.clear()
+        self._n_bytes = 0
 
 
 def _ready(item: Batch | BadChunk | None) -> Callable[[], Batch | BadChunk | None]:
@@ -308,8 +342,8 @@ class McapFile:
         if crc != 0:
             start = summary_start or footer_at
             f.seek(start)
-            got = zlib.crc32(f.read(footer_at - start))
-            got = zlib.crc32(footer[: FOOTER_RECORD - 4], got)
+            got = crc32(f.read(footer_at - start))
+            got = crc32(footer[: FOOTER_RECORD - 4], got)
             if got != crc:
                 raise _Damage(
                     start, f"summary CRC mismatch (stored {crc:#010x}, computed {got:#010x})"
@@ -336,8 +370,10 @@ class McapFile:
     def _chunk(self, offset: int, body: bytes) -> Batch:
         """The messages of the Chunk record at ``offset`` whose body (after opcode and length)
         is ``body``; raises :class:`_Damage`."""
-        batch = self._records(offset, self._unpack(offset, body))
+        records = self._unpack(offset, body)
+        batch = self._records(offset, records)
         batch.chunked = True
+        batch.records = records
         return batch
 
     def _unpack(self, offset: int, body: bytes) -> bytes | memoryview:
@@ -353,18 +389,22 @@ class McapFile:
         view = memoryview(data)
         n = len(data)
         o = 0
-        head, message = _HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+        head, record = _HEAD.unpack_from, _RECORD_HEAD.unpack_from
+        last = n - _RECORD_HEAD.size  # records starting up to here can be read in one go
+        cid = t = 0
         try:
             while o < n:
-                op, length = head(data, o)
+                if o <= last:  # the fields past the length mean something in messages only
+                    op, length, cid, _seq, t = record(data, o)
+                else:
+                    op, length = head(data, o)
                 o += 9
                 end = o + length
                 if end > n:
                     raise _Damage(offset, "a record inside the chunk runs past its end")
                 if op == OP_MESSAGE:
-                    if length < 22:
+                    if length < 22:  # (then also read in one go above: end <= n)
                         raise _Damage(offset, "a message record inside the chunk is too short")
-                    cid, _seq, t, _pub = message(data, o)
                     ids.append(cid)
                     times.append(t)
                     payloads.append(view[o + 22 : end])
@@ -459,7 +499,7 @@ class McapFile:
         if self.summary is not None:  # checked: lets chunks after a damaged one be read
             self.schemas.update(self.summary.schemas)
             self.channels.update(self.summary.channels)
-        crc = zlib.crc32(magic)
+        crc = crc32(magic)
         crc_valid = True  # false once a record had to be skipped by the index
         pos = len(MAGIC)
         end_of_data = self.size - len(MAGIC) - FOOTER_RECORD
@@ -500,7 +540,7 @@ class McapFile:
                 yield verdict
                 break
             body = f.read(length)
-            crc = zlib.crc32(body, zlib.crc32(head, crc))
+            crc = crc32(body, crc32(head, crc))
             if op == OP_CHUNK:
                 self.chunk_offsets.add(pos)
                 if pool is None:
@@ -540,6 +580,7 @@ class McapFile:
             except _Damage as d:
                 return self._bad(d, index)
             batch.chunked = True
+            batch.records = data
             return batch
 
         return finish
@@ -598,7 +639,7 @@ class McapFile:
         """Check the data-section CRC by reading the data section through (merged mode)."""
         f = self._f
         f.seek(len(MAGIC))
-        crc = zlib.crc32(MAGIC)
+        crc = crc32(MAGIC)
         pos = len(MAGIC)
         while True:
             head = f.read(9)
@@ -613,5 +654,5 @@ class McapFile:
                 return
             if op == OP_CHUNK:
                 self.chunk_offsets.add(pos)
-            crc = zlib.crc32(f.read(length), zlib.crc32(head, crc))
+            crc = crc32(f.read(length), crc32(head, crc))
             pos += 9 + length

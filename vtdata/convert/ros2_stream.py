@@ -87,6 +87,21 @@ Handler = Callable[[int, memoryview, int, int], None]
 IMAGES_IN_FLIGHT = 4  # camera frames queued for the worker threads at most
 
 
+def sample_frame(msg: Any, to_rgb: Callable[[Any], np.ndarray], cfg: AlignSettings) -> Frame:
+    """A decoded camera message as RGB (``to_rgb``), cropped and resized as the layout says."""
+    try:
+        rgb = to_rgb(msg)
+    except (ValueError, AttributeError, TypeError, IndexError, struct.error) as e:
+        return Frame(width=0, height=0, error=str(e) or type(e).__name__)
+    h, w = rgb.shape[:2]
+    try:
+        return Frame(
+            width=w, height=h, small=sample_image(rgb, cfg.layout.window(w, h), cfg.image_size)
+        )
+    except ValueError as e:
+        return Frame(width=w, height=h, error=str(e))
+
+
 def make_handler(
     aligner: Aligner,
     decoders: Decoders,
@@ -141,15 +156,10 @@ def make_handler(
 
         def crop_and_resize(payload: memoryview) -> Frame:
             try:
-                rgb = M.image_rgb(decode(payload))
+                msg = decode(payload)
             except (ValueError, AttributeError, TypeError, IndexError, struct.error) as e:
                 return Frame(width=0, height=0, error=str(e))
-            h, w = rgb.shape[:2]
-            window = cfg.layout.window(w, h)
-            try:
-                return Frame(width=w, height=h, small=sample_image(rgb, window, cfg.image_size))
-            except ValueError as e:
-                return Frame(width=w, height=h, error=str(e))
+            return sample_frame(msg, M.image_rgb, cfg)
 
         in_flight: deque[Future[Frame]] = deque()
 
@@ -352,6 +362,25 @@ class StreamPass:
     _file_found: dict[str, str] = field(default_factory=dict)
     _seq: int = 0  # messages read, for a stable order among equal log times
 
+    def __post_init__(self) -> None:
+        if self.pool is not None:
+            self.aligner.prefetch = self._prefetch
+
+    def _prefetch(self, frame: Frame) -> None:
+        """Start cropping and resizing the frame a trial will take in a worker thread (OpenCV
+        releases the GIL) while this one reads on. Its message is found here (the rereader
+        belongs to this thread); a frame that cannot be read is left to the trial to report."""
+        lazy = frame.lazy
+        if self.pool is None or lazy is None or frame.small is not None:
+            return
+        if frame.pending is not None or frame.error is not None or lazy.value is not None:
+            return
+        try:
+            msg = lazy.decode(lazy.data)
+        except (ValueError, AttributeError, TypeError, IndexError, struct.error):
+            return
+        frame.pending = self.pool.submit(sample_frame, msg, lazy.convert, self.cfg)
+
     def run(self, plans: list[FilePlan]) -> None:
         try:
             for plan in plans:
@@ -489,6 +518,8 @@ class StreamPass:
                     if isinstance(item, BadChunk):
                         self._bad_chunk(mf, item, merged)
                         continue
+                    if item.chunked:  # a frame a trial takes is then seldom read again
+                        self.rereader.keep(path, item.offset, item.records)
                     wanted = self._wanted(mf, item, kinds)
                     release(wanted if merged else window.push(wanted))
                 release(window.flush())
