@@ -5,10 +5,14 @@ Prints, for ``vt convert ycbusr`` (sim-ycbusr written in the raw layout) and ``v
 
 * samples per second and input MB per second, each next to the sha256 throughput over the same
   files measured in the same run (reading and hashing the bytes: a floor no converter beats).
-  MCAP is measured on two logs of the same trials: uncompressed chunks (what ``ros2 bag record``
-  writes by default; an hour of 640x480 rgb8 at 15 Hz is about 50 GB) and zstd chunks (the
-  simulated frames compress about 20x, far more than a real camera's), each with ``jobs`` 1
-  and 2 (``--jobs``: worker threads);
+  MCAP is measured on three logs: zstd chunks (the simulated frames compress about 20x, far
+  more than a real camera's), uncompressed chunks (what ``ros2 bag record`` writes by default;
+  an hour of 640x480 rgb8 at 15 Hz is about 50 GB), and zstd chunks whose frames carry a real
+  sensor's noise (Gaussian, ``--camera-noise`` grey levels: zstd then reaches about 1.5x) and
+  only the chunks' CRCs, as ``ros2 bag record`` writes them (no data-section CRC: every chunk's
+  CRC is checked over its decompressed bytes), each with ``jobs`` 1 and 2 (``--jobs``: worker
+  threads). MCAP rates are given in file bytes and in decompressed chunk bytes (the records
+  the chunks hold, from the chunk index), with the compression ratio;
 * the peak resident memory of a fresh process converting a log of N trials and the same trials
   with the arm idling at its viewpoint between them, camera streaming, so that the log is 4x as
   long (with ``--jobs 2``), and its rate (the idle log is what a camera streaming at 30 Hz
@@ -78,6 +82,17 @@ def _throughput(label: str, n_samples: int, n_bytes: int, seconds: float, ref: f
     )
 
 
+def _decompressed_bytes(files: list[Path]) -> int:
+    """Bytes of the records inside the files' chunks, uncompressed (from the chunk index)."""
+    n = 0
+    for f in files:
+        with open(f, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+        assert summary is not None
+        n += sum(ci.uncompressed_size for ci in summary.chunk_indexes)
+    return n
+
+
 def _duration_s(files: list[Path]) -> float:
     """Seconds of log time the files span (from their summaries)."""
     start, end = None, None
@@ -122,6 +137,18 @@ def main() -> None:
         default=200,
         help="trials in the uncompressed MCAP log (default 200, about 0.6 GB)",
     )
+    ap.add_argument(
+        "--noise-trials",
+        type=int,
+        default=100,
+        help="trials in the MCAP log with camera noise (default 100, about 0.2 GB)",
+    )
+    ap.add_argument(
+        "--camera-noise",
+        type=float,
+        default=2.0,
+        help="grey levels of camera noise in that log (standard deviation, default 2)",
+    )
     ap.add_argument("--jobs", type=int, default=2, help="--jobs for the memory runs (default 2)")
     args = ap.parse_args()
 
@@ -146,15 +173,35 @@ def main() -> None:
         write_mcap_logs(
             part, plain, seed=args.seed, trials_per_file=args.trials_per_file, compression="none"
         )
-        for label, d in (("zstd chunks", logs), ("uncompressed chunks", plain)):
-            ref = _hash_rate(_files(d))
+        noisy = tmp / "noisy"
+        write_mcap_logs(
+            sim.subset(np.arange(min(sim.n_samples, args.noise_trials))),
+            noisy,
+            seed=args.seed,
+            trials_per_file=args.trials_per_file,
+            camera_noise=args.camera_noise,
+            data_crc=False,
+        )
+        for label, d in (
+            ("zstd chunks", logs),
+            ("uncompressed chunks", plain),
+            (f"zstd chunks, camera noise {args.camera_noise:g}, chunk CRCs only", noisy),
+        ):
+            files = _files(d)
+            ref = _hash_rate(files)
+            records = _decompressed_bytes(files)
             for jobs in (1, 2):
                 t = time.perf_counter()
                 r = convert_mcap(d, tmp / "mcap.h5", jobs=jobs)
                 seconds = time.perf_counter() - t
                 name = f"convert mcap, {label}, --jobs {jobs}"
                 _throughput(name, r.n_samples, r.n_input_bytes, seconds, ref)
+                print(
+                    f"  decompressed: {records / 1e6:.1f} MB ({records / r.n_input_bytes:.2f}x the"
+                    f" file bytes) = {records / 1e6 / seconds:.1f} MB/s"
+                )
         shutil.rmtree(plain)
+        shutil.rmtree(noisy)
 
         # Memory, two ways of making a log 4x as long: 4x the trials (the output grows by
         # one 88x88 image and a few numbers per trial), and the same trials with the arm

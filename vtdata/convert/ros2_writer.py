@@ -100,6 +100,7 @@ class _Recording:
     calib: XelaCalibration
     rng: np.random.Generator
     n_view: int  # camera frames per trial at the viewpoint
+    camera_noise: float  # grey levels, standard deviation of each pixel's noise in each frame
     ft_base: np.ndarray  # [6] N, N·m: gripper weight and sensor offsets
     tac_base: list[np.ndarray]  # per sensor [48] rest counts
     ft_phase: int
@@ -115,10 +116,16 @@ class _Recording:
         rng: np.random.Generator,
         n_view: int,
         compression: CompressionType,
+        camera_noise: float = 0.0,
+        data_crc: bool = True,
     ) -> _Recording:
-        # every CRC the format has (chunks, summary, data section), as ros2 bag writes them
+        # chunk and summary CRCs, as ros2 bag writes them, and the data section's if asked
         w = McapWriter(
-            f, chunk_size=4 << 20, compression=compression, enable_crcs=True, enable_data_crcs=True
+            f,
+            chunk_size=4 << 20,
+            compression=compression,
+            enable_crcs=True,
+            enable_data_crcs=data_crc,
         )
         w.start(profile="ros2", library=f"vt {__version__}")
         channels: dict[str, int] = {}
@@ -149,6 +156,7 @@ class _Recording:
             calib=calib,
             rng=rng,
             n_view=n_view,
+            camera_noise=camera_noise,
             ft_base=ft_base,
             tac_base=tac_base,
             ft_phase=ft_phase,
@@ -182,6 +190,8 @@ class _Recording:
         data = frame.tobytes()
         for j in range(self.n_view):
             tc = int(t0 + j * CAMERA_PERIOD_NS + rng.uniform(0, 0.002) * NS)
+            if self.camera_noise > 0:
+                data = _with_noise(frame, self.camera_noise, rng)
             msg = {
                 "header": {
                     "stamp": _stamp(tc - 8_000_000),
@@ -304,6 +314,17 @@ def _camera_frame(image: np.ndarray) -> np.ndarray:
     return cv2.copyMakeBorder(square, 0, 0, x0, cols - side - x0, cv2.BORDER_REPLICATE)
 
 
+def _with_noise(frame: np.ndarray, sigma: float, rng: np.random.Generator) -> bytes:
+    """The frame's bytes with Gaussian noise of ``sigma`` grey levels on every pixel and
+    channel, rounded and clipped to 0..255 (a real sensor's: zstd then compresses it ~2x, not
+    the ~20x of the noise-free rendering)."""
+    noisy = rng.standard_normal(frame.shape, dtype=np.float32)
+    noisy *= sigma
+    noisy += frame
+    np.clip(noisy, 0, 255, out=noisy)
+    return np.rint(noisy).astype(np.uint8).tobytes()
+
+
 def _tactile_counts_range_check(counts: np.ndarray, ds_name: str, i: int) -> None:
     if counts.min() < 0 or counts.max() > 65535:
         raise VtDataError(
@@ -322,6 +343,8 @@ def write_mcap_logs(
     idle_s: float = 0.0,
     calibration: XelaCalibration | None = None,
     compression: str = "zstd",
+    camera_noise: float = 0.0,
+    data_crc: bool = True,
 ) -> list[Path]:
     """Write ``ds`` as ROS 2 MCAP logs in ``out_dir``, ``trials_per_file`` trials per file.
 
@@ -330,13 +353,19 @@ def write_mcap_logs(
     trials). Tactile counts use ``calibration`` (default: the packaged nominal one); a dataset
     without tactile data (all NaN) gets no tactile topic. Every file is written to a temporary
     name and renamed when complete. ``compression`` is the chunk compression: ``"zstd"``, or
-    ``"none"`` (what ``ros2 bag record`` writes by default). Returns the files in time order.
+    ``"none"`` (what ``ros2 bag record`` writes by default). ``camera_noise`` adds Gaussian
+    noise of that many grey levels (standard deviation) to every camera frame, each frame its
+    own. ``data_crc`` False leaves the data-section CRC out (0), as ``ros2 bag record`` does
+    (the C++ writer's default): the chunks' CRCs are then the only ones over the messages.
+    Returns the files in time order.
     """
     out_dir = Path(out_dir)
     if trials_per_file < 1:
         raise VtDataError(f"trials_per_file is {trials_per_file}, expected at least 1")
     if idle_s < 0:
         raise VtDataError(f"idle_s is {idle_s}, expected >= 0 seconds")
+    if not (math.isfinite(camera_noise) and camera_noise >= 0):
+        raise VtDataError(f"camera_noise is {camera_noise}, expected >= 0 grey levels")
     if compression not in _COMPRESSION:
         raise VtDataError(
             f"compression is {compression!r}, expected one of {', '.join(_COMPRESSION)}"
@@ -370,7 +399,16 @@ def write_mcap_logs(
     for k in range(n_files):
         path = out_dir / f"{stem}_{k:04d}.mcap"
         with atomic_path(path) as tmp, tmp.open("wb") as f:
-            rec = _Recording.open(f, with_tactile, calib, rng, n_view, _COMPRESSION[compression])
+            rec = _Recording.open(
+                f,
+                with_tactile,
+                calib,
+                rng,
+                n_view,
+                _COMPRESSION[compression],
+                camera_noise,
+                data_crc,
+            )
             first = k * trials_per_file
             for i in range(first, min(ds.n_samples, first + trials_per_file)):
                 t = rec.write_trial(ds, i, t, ds.object_names[obj[i]], cam_points[i])
