@@ -163,8 +163,9 @@ def mcap(
         "--jobs",
         "-j",
         min=1,
-        help="Threads: with N > 1, N - 1 workers decompress the next chunks and hash the inputs"
-        " while the log is read (2 on a 2-core machine). The output is the same for every N.",
+        help="Threads: with N > 1, N - 1 workers decompress and check the next chunks, crop the"
+        " frames the trials take and hash the inputs while the log is read (2 on a 2-core"
+        " machine). The output is the same for every N.",
     ),
 ) -> None:
     """Convert ROS 2 robot logs (MCAP) to a vt dataset: one sample per exploration event. F/T

@@ -258,8 +258,8 @@ def convert_mcap(
     messages, planned from each file's summary (bytes when a file has no statistics).
     Provenance holds the arguments, the calibration, the topics and schemas used, and the
     sha256 of every input file. ``jobs`` > 1 runs ``jobs - 1`` worker threads beside the reader
-    (decompressing the next chunks, hashing the inputs, resizing camera frames of files read
-    merged): the result is the same for every ``jobs``.
+    (decompressing and checking the next chunks, hashing the inputs, cropping and resizing the
+    camera frames the trials take): the result is the same for every ``jobs``.
     """
     t_start = time.perf_counter()
     path = Path(path)

@@ -5,7 +5,8 @@ handler per channel, and the re-sorting window for messages logged slightly out 
 Each file is read through :class:`~vtdata.convert.ros2_reader.McapFile`, every CRC checked; a
 damaged chunk is a bad record, and with ``skip_bad`` its time range becomes a gap that the trials
 needing it are skipped for. Worker threads (``--jobs``) decompress and check the next chunks
-while this one aligns; a camera frame is decoded only when a trial takes it.
+while this one aligns; a camera frame is decoded only when a trial takes it (in a worker thread
+once the trial's event arrives), from its chunk kept in memory or read again.
 """
 
 from __future__ import annotations
