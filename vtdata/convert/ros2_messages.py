@@ -17,6 +17,7 @@ raise ``ValueError`` with a short reason that the caller turns into a record err
 from __future__ import annotations
 
 import json
+import math
 import re
 import struct
 from collections.abc import Callable, Sequence
@@ -174,7 +175,7 @@ def wrench_values(msg: Any) -> np.ndarray:
     else:
         raise ValueError("message is neither a WrenchStamped nor a Robotiq ft_sensor")
     out = np.array(values, dtype=np.float64)
-    if not np.isfinite(out).all():
+    if not all(math.isfinite(v) for v in out.tolist()):
         raise ValueError(f"wrench holds a non-finite value {out.tolist()}")
     return out
 
@@ -339,6 +340,10 @@ _WRENCH_LAYOUT = {
 }
 
 
+_U32_LE, _U32_BE = struct.Struct("<I"), struct.Struct(">I")
+_6F64_LE, _6F64_BE = struct.Struct("<6d"), struct.Struct(">6d")
+
+
 class _Cdr:
     """A cursor over one CDR message: alignment counts from the end of the 4-byte
     encapsulation header, whose second byte gives the byte order."""
@@ -425,10 +430,18 @@ def wrench_stamped_decoder(schema_text: str) -> Callable[[bytes | memoryview], A
         return None
 
     def decode(data: bytes | memoryview) -> Any:
+        # _Cdr's steps written out (at 100 Hz this is most of a trial's decoding): the header's
+        # stamp (8 bytes) and frame_id (a string from offset 12), then 6 float64 aligned to 8
+        if len(data) < 4:
+            raise ValueError(f"message of {len(data)} bytes is cut short")
+        little = data[1] & 1
         try:
-            c = _Cdr(data)
-            c.header()
-            fx, fy, fz, tx, ty, tz = c.f64s(6)
+            (n,) = (_U32_LE if little else _U32_BE).unpack_from(data, 12)
+            end = 16 + n
+            if n < 1 or end > len(data):
+                raise ValueError("a string runs past the message")
+            off = end + (-(end - 4)) % 8
+            fx, fy, fz, tx, ty, tz = (_6F64_LE if little else _6F64_BE).unpack_from(data, off)
         except (struct.error, IndexError):
             raise ValueError(f"wrench message of {len(data)} bytes is cut short") from None
         force = SimpleNamespace(x=fx, y=fy, z=fz)
