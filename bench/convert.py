@@ -151,6 +151,8 @@ def main() -> None:
     )
     ap.add_argument("--jobs", type=int, default=2, help="--jobs for the memory runs (default 2)")
     args = ap.parse_args()
+    # other jobs on the machine slow every figure: say how busy it was
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
     with tempfile.TemporaryDirectory(prefix="vt-bench-convert-") as tmp_name:
         tmp = Path(tmp_name)
@@ -240,6 +242,8 @@ def main() -> None:
                 f" during conversion {r1['peak_rss_mb'] - r1['rss_before_mb']:.0f} MB ->"
                 f" {r4['peak_rss_mb'] - r4['rss_before_mb']:.0f} MB)"
             )
+
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
 
 if __name__ == "__main__":
