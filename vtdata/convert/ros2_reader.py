@@ -60,7 +60,7 @@ KNOWN_OPCODES = frozenset(range(0x01, 0x10))  # Header .. DataEnd
 PRIVATE_OPCODES = 0x80  # and above: user records, skipped by the spec's rule
 FOOTER_RECORD = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
 MAX_CHUNK_BYTES = 4 << 30  # a chunk claiming more uncompressed bytes is damaged (mcap's limit)
-KEPT_CHUNK_BYTES = 32 << 20  # decompressed chunks kept for reading frames again (ChunkRereader)
+KEPT_CHUNK_BYTES = 16 << 20  # decompressed chunks kept for reading frames again (ChunkRereader)
 
 _HEAD = struct.Struct("<BQ")
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
