@@ -149,15 +149,7 @@ def _channel(buf: bytes | memoryview, off: int, end: int) -> Channel:
     )
 
 
-_local = threading.local()  # one zstd decompression context per thread, reused
-
-
-def _zstd_decompress(data: memoryview, size: int) -> bytes:
-    dctx = getattr(_local, "zstd", None)
-    if dctx is None:
-        dctx = _local.zstd = zstandard.ZstdDecompressor()
-    out: bytes = dctx.decompress(data, max_output_size=size)
-    return out
+_local = threading.local()  # a zstd decompression context per thread, reused
 
 
 def unpack_chunk(
@@ -185,7 +177,8 @@ def unpack_chunk(
     data: bytes | memoryview
     try:
         if compression == "zstd":
-            data = _zstd_decompress(records, size)
+            dctx = _local.zstd = getattr(_local, "zstd", None) or zstandard.ZstdDecompressor()
+            data = dctx.decompress(records, max_output_size=size)
         elif compression == "lz4":
             if lz4_frame is None:
                 raise _Damage(offset, "the chunk is lz4-compressed: pip install lz4")
@@ -211,10 +204,9 @@ def unpack_chunk(
 
 class ChunkRereader:
     """Reads chunks again by offset, so that a camera frame is decoded only once a trial needs
-    it: memory holds the frame's place, not its pixels. Keeps the chunks handed to :meth:`keep`
-    as they are read (their checks are the reading pass's: see :class:`McapFile`) and those read
-    again, the newest first, up to ``kept_bytes`` (and always the last two): a frame whose chunk
-    is among them is not decompressed a second time."""
+    it: memory holds the frame's place, not its pixels. Keeps the newest chunks handed to
+    :meth:`keep` (checked as the reading pass checks them, see :class:`McapFile`) or read again,
+    up to ``kept_bytes`` and at least two: a frame in one of them is not decompressed twice."""
 
     def __init__(self, kept_bytes: int = KEPT_CHUNK_BYTES) -> None:
         self._files: dict[Path, IO[bytes]] = {}
