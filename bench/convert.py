@@ -193,14 +193,16 @@ def main() -> None:
             ref = _hash_rate(files)
             records = _decompressed_bytes(files)
             for jobs in (1, 2):
-                t = time.perf_counter()
+                t, cpu = time.perf_counter(), time.process_time()
                 r = convert_mcap(d, tmp / "mcap.h5", jobs=jobs)
-                seconds = time.perf_counter() - t
+                seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
                 name = f"convert mcap, {label}, --jobs {jobs}"
                 _throughput(name, r.n_samples, r.n_input_bytes, seconds, ref)
+                # CPU time, all threads: what other jobs on the machine change least
                 print(
                     f"  decompressed: {records / 1e6:.1f} MB ({records / r.n_input_bytes:.2f}x the"
-                    f" file bytes) = {records / 1e6 / seconds:.1f} MB/s"
+                    f" file bytes) = {records / 1e6 / seconds:.1f} MB/s; CPU {cpu:.2f} s ="
+                    f" {r.n_input_bytes / 1e6 / cpu:.1f} MB of file per CPU-second"
                 )
         shutil.rmtree(plain)
         shutil.rmtree(noisy)
