@@ -70,6 +70,19 @@ class TrainingRecipe:
 # paper's (not varied). On sim-vtgp (seen, fold 0) the fast recipe takes AGN-T's grasp to 0.794
 # after 600 steps (centroid 0.706) while its pushes stay near chance, and the baseline's grasp
 # to 0.888 after 300.
+#
+# The plain-table term (table_weight, vtmodels.agn): without it a trained map is as high on the
+# empty table as on the object and its maximum lies off the object. The baseline on sim-vtgp
+# (seen, fold 0, bench/learn.py --models baseline --set table_weight=W, 150 / 300 steps):
+#
+#   W = 0     0.830 / 0.888        W = 0.3   0.801 / 0.853
+#   W = 0.1   0.824 / 0.881        W = 1     0.617 / 0.849
+#
+# and AGN on sim-ycbusr with W = 1: 0.746 / 0.802 / 0.820 after 150 / 300 / 450 steps (0.690 /
+# 0.811 / 0.838 without). A map of AGN-T after 300 steps (vt train agn-t --epochs 3
+# --max-steps-per-epoch 100, the README's tour) has its maximum in the image corner (87, 0) at
+# W = 0.1 and on the object at W = 1, so the recipe takes W = 1 and its cost of about 0.02-0.04
+# AUROC at these short budgets.
 RECIPES: dict[str, TrainingRecipe] = {
     "paper": TrainingRecipe(
         "paper",
@@ -84,9 +97,10 @@ RECIPES: dict[str, TrainingRecipe] = {
         weight_decay=2e-4,
         schedule="warmup",
         warmup_steps=50,
-        model_overrides=(("norm", "batch"),),
+        model_overrides=(("norm", "batch"), ("table_weight", 1.0)),
         description="batch normalisation after every convolution, Adam lr 2e-3 after a 50-step"
-        " linear warm-up, weight decay 2e-4 (bench/learn.py)",
+        " linear warm-up, weight decay 2e-4, and the plain table around the object supervised"
+        " as failure (bench/learn.py)",
     ),
 }
 DEFAULT_RECIPE = "fast"

@@ -212,7 +212,9 @@ def _train(
         seed=cfg.seed,
         table_margin=table_margin(config),
     )
-    test_loader = _test_loader(ds, test_index, cfg, config.modality, stats, affordances)
+    test_loader = _test_loader(
+        ds, test_index, cfg, config.modality, stats, affordances, table_margin(config)
+    )
 
     # Channels-last for every precision: what AMX / tensor-core kernels want, and on this CPU
     # 1.4x faster than NCHW at fp32 too (bench/train.py). It changes no value, only the layout.
@@ -332,9 +334,11 @@ def _test_loader(
     modality: str,
     stats: TouchStats,
     affordances: Sequence[str],
+    table_margin: int | None = None,
 ) -> DataLoader[Batch] | None:
     """Fixed episodes of the fold's test part (supports from the test part, as evaluated), for
-    the test loss on the curve; None when the part cannot give episodes with this k."""
+    the test loss on the curve (the same terms as the training loss); None when the part cannot
+    give episodes with this k."""
     if not cfg.eval_every or test_index.size == 0:
         return None
     try:
@@ -351,6 +355,7 @@ def _test_loader(
             stats=stats,
             affordances=affordances,
             episodes=episodes,
+            table_margin=table_margin,
         )
     except VtError as e:
         log.warning("no test loss on the curve: %s", e)
