@@ -1,0 +1,127 @@
+"""What the image leaves open: ``python bench/symmetry.py [--profiles sim-vtgp] [--fold 0]``
+
+An object whose cells map onto themselves under a quarter or half turn (the sticks under a half
+turn, the X under a quarter turn) looks the same at poses ``theta`` and ``theta + k pi / 2`` for
+each such turn ``k``, but its hidden weights do not turn with the picture: at one of those poses
+the heavy cell is at this end, at the other at that end. No model can tell them apart from the
+image, nor from explorations made at other poses, which are just as ambiguous. The best any map
+can do on such a query is the simulator's success probability averaged over the poses that give
+the same image (the *visible oracle*).
+
+A map that takes nothing from the explorations knows even less: not which configuration it
+faces. The best it can do is the visible oracle averaged over the object's configurations (the
+*image oracle*, equal weights). What lies between the image oracle and the visible oracle is
+what the explorations can add; what lies between ``centroid`` and the image oracle, the image
+alone.
+
+For the fold's evaluation episodes (k = 5, episode seed 0, both settings) this prints, per
+affordance, the test AUROC of ``centroid``, the ``oracle`` reference row (the true pose) and the
+visible oracle and the image oracle, and which objects are symmetric.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+
+from vtdata.episodes import make_eval_episodes
+from vtdata.schema import AFFORDANCES
+from vtdata.sim import simulate
+from vtdata.sim.objects import Polyomino
+from vtdata.sim.oracle import success_probability
+from vtdata.sim.simulator import Simulator
+from vtdata.splits import make_splits, splits_from_dict
+from vtdata.store import Dataset, affordance_labels
+from vtmodels.metrics import auroc
+from vtmodels.reference import reference_scores
+
+
+def quarter_turns(poly: Polyomino) -> list[int]:
+    """The k in 0..3 for which turning the cells by k quarter turns about the origin maps the
+    object onto itself (0 always)."""
+    centres = np.round(poly.centres_m / poly.cell_size_m * 2).astype(np.int64)  # half cells
+    cells = {tuple(c) for c in centres}
+    out = []
+    for k in range(4):
+        x, y = centres[:, 0], centres[:, 1]
+        for _ in range(k):
+            x, y = -y, x
+        if {(int(a), int(b)) for a, b in zip(x, y, strict=True)} == cells:
+            out.append(k)
+    return out
+
+
+def visible_oracle(sim: Simulator, ds: Dataset, index: np.ndarray) -> np.ndarray:
+    """Success probability [n, 4] averaged over the poses that give each sample's image."""
+    obj = ds.config_object[ds.config[index]]
+    total = np.zeros((index.size, len(AFFORDANCES)))
+    count = np.zeros(index.size)
+    for k in range(4):
+        turned = ds.pose.copy()
+        turned[:, 2] = (turned[:, 2] + k * np.pi / 2 + np.pi) % (2 * np.pi) - np.pi
+        alt = dataclasses.replace(ds, pose=turned)
+        rows = np.array([k in quarter_turns(sim.polyominoes[o]) for o in obj])
+        if rows.any():
+            total[rows] += success_probability(sim, alt, index[rows])
+            count[rows] += 1
+    return total / count[:, None]
+
+
+def image_oracle(sim: Simulator, ds: Dataset, index: np.ndarray) -> np.ndarray:
+    """:func:`visible_oracle` averaged, with equal weights, over every configuration of the
+    sample's object: the best a map that takes nothing from the explorations can do."""
+    obj = ds.config_object[ds.config[index]]
+    total = np.zeros((index.size, len(AFFORDANCES)))
+    count = np.zeros(index.size)
+    for c in range(len(ds.config_names)):
+        rows = obj == ds.config_object[c]
+        if rows.any():
+            config = ds.config.copy()
+            config[index[rows]] = c
+            alt = dataclasses.replace(ds, config=config)
+            total[rows] += visible_oracle(sim, alt, index[rows])
+            count[rows] += 1
+    return total / count[:, None]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--profiles", default="sim-vtgp,sim-ycbusr")
+    p.add_argument("--fold", type=int, default=0)
+    args = p.parse_args()
+    for profile in args.profiles.split(","):
+        ds = simulate(profile, seed=0)
+        sim = Simulator.from_dataset(ds)
+        sym = {
+            n: quarter_turns(poly) for n, poly in zip(ds.object_names, sim.polyominoes, strict=True)
+        }
+        print(f"{profile}: quarter turns that map each object onto itself: {sym}")
+        splits = splits_from_dict(make_splits(ds, n_folds=5, seed=0))
+        for setting in ("seen", "unseen"):
+            t0 = time.perf_counter()
+            index = splits.sample_index(ds, setting, args.fold, "test")
+            episodes = make_eval_episodes(ds, index, k=5, seed=0).episodes
+            q = np.array([e["query"] for e in episodes])
+            aff = np.array([e["affordance"] for e in episodes])
+            col = np.array([AFFORDANCES.index(a) for a in aff])
+            labels = affordance_labels(ds.action[q], ds.outcome[q])[np.arange(q.size), col]
+            unique, inverse = np.unique(q, return_inverse=True)
+            scores = {
+                "centroid": reference_scores("centroid", ds, q, list(aff)),
+                "oracle": success_probability(sim, ds, unique)[inverse, col],
+                "visible oracle": visible_oracle(sim, ds, unique)[inverse, col],
+                "image oracle": image_oracle(sim, ds, unique)[inverse, col],
+            }
+            for name, s in scores.items():
+                per = "  ".join(
+                    f"{a} {auroc(labels[aff == a], s[aff == a]):.3f}" for a in sorted(set(aff))
+                )
+                print(f"  {setting:6s} fold {args.fold}  {name:15s} {per}", flush=True)
+            print(f"  ({time.perf_counter() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
