@@ -129,6 +129,7 @@ def run_curve(
         augment=not args.no_augment,
         seed=0,
         table_margin=table_margin(config),
+        turns=not args.no_augment and not args.no_turns,
     )
     episodes = make_eval_episodes(ds, test_index, k=K, affordances=affordances, seed=0)
     test_set = EpisodeDataset(
@@ -281,6 +282,7 @@ def main() -> None:
     p.add_argument("--precision", default="bf16")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--no-turns", action="store_true", help="flips only: no quarter turns")
     p.add_argument("--affordance", action="append", dest="affordances", help="train on these only")
     p.add_argument("--train-auroc", action="store_true", help="also score 1000 training episodes")
     p.add_argument("--png", type=Path, default=Path("learn.png"))

@@ -17,12 +17,12 @@ import pytest
 
 from vtdata import schema as S
 from vtdata.episodes import EpisodeDataset
-from vtdata.flips import flip_points
+from vtdata.flips import flip_points, turn_points
 from vtdata.protocol import EXPLORER_KEY, explorer_provenance
 from vtdata.sim.profiles import Profile, get_profile
 from vtdata.sim.simulator import N_UNIFORM, Simulator, TrialNoise
 from vtdata.store import Dataset, affordance_labels
-from vtdata.touch import TouchStats
+from vtdata.touch import TACTILE_FRAME, TouchStats
 
 N_PER_GROUP = 10
 
@@ -203,3 +203,62 @@ def test_rotational_episodes_are_mirrored_only_into_selected_affordances() -> No
     assert 0.3 < single < 0.7  # 2 in 4 draws
     single, _ = flip_kinds(["push_translate"])  # the mirror keeps a translation a translation
     assert 0.3 < single < 0.7
+
+
+def test_turned_push_episodes_match_turned_scenes() -> None:
+    """A quarter turn of a push episode claims to show the scene turned: the object's pose
+    turned about the image centre, the push tried where the explorer pushes there. Tried with
+    the trial's own draws: labels, angles, F/T and tactile must agree, and the query image is
+    the recorded one turned (``np.rot90``)."""
+    sim = Simulator("sim-vtgp")
+    ds, uniforms = _dataset(sim, seed=4)
+    index = np.arange(ds.n_samples)
+    stats = TouchStats.fit(ds, index, "ft+tactile")
+    ep = EpisodeDataset(
+        ds, index, k=3, modality="ft+tactile", stats=stats, augment=True, turns=True, seed=2
+    )
+    size = ds.image.shape[1:3]
+    seen_turns: set[int] = set()
+    n_checked = 0
+    for i in range(len(ep)):
+        k = ep.turns(i)
+        e = ep.episode(i)
+        if int(ds.action[e["query"]]) == S.ACTION_GRASP:
+            assert k == 0  # the fixed closing axis does not turn with the scene
+            continue
+        seen_turns.add(k)
+        if k == 0 or n_checked >= 60:
+            continue
+        assert ep.flips(i) == (False, False)  # tactile episodes are never mirrored
+        item = ep[i]
+        samples = [e["query"], *e["supports"]]
+        poses = ds.pose[samples].astype(np.float64)
+        poses[:, :2] = turn_points(poses[:, :2], k, size)
+        poses[:, 2] -= k * np.pi / 2
+        points = turn_points(ds.point[samples], k, size).astype(np.float64)
+        obj = ds.object_names[int(ds.config_object[ds.config[samples[0]]])]
+        angle = np.array(
+            [sim.action_angle(obj, p, 1, q) for p, q in zip(poses, points, strict=True)]
+        )
+        trial = sim.try_batch(
+            int(ds.config[samples[0]]),
+            1,
+            poses,
+            points,
+            angle,
+            TrialNoise.noise_free(uniforms[samples]),
+        )
+        j = int(item["affordance"].argmax())
+        labels = affordance_labels(np.ones(len(samples)), trial.outcome)[:, j]
+        assert item["label"].item() == labels[0]
+        assert item["support_label"].numpy().tolist() == labels[1:].tolist()
+        assert item["query_point"].numpy() == pytest.approx(points[0], abs=1e-4)
+        got_angle = np.array([item["query_angle"].item(), *item["support_angle"].tolist()])
+        assert np.abs(np.angle(np.exp(1j * (got_angle - angle)))).max() < 1e-4
+        raw = item["support_touch"].numpy() * stats.std + stats.mean  # F/T then tactile
+        np.testing.assert_allclose(raw[:, :6], trial.ft[1:], atol=1e-4)
+        np.testing.assert_allclose(raw[:, 6:], trial.tactile[1:, TACTILE_FRAME], atol=1e-4)
+        shown = np.rint(item["query_image"].numpy().transpose(1, 2, 0) * 255).astype(np.uint8)
+        assert np.array_equal(shown, np.rot90(ds.image[e["query"]], k, axes=(0, 1)))
+        n_checked += 1
+    assert n_checked >= 30 and seen_turns == {0, 1, 2, 3}

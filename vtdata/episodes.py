@@ -48,7 +48,8 @@ mirrored, L becoming J, its pose mirrored and the mirrored action tried:
 ``tests/test_mirror.py``). The tactile arrays cannot be mirrored faithfully: the taxels' cross-axis
 coupling is not mirror-symmetric, and a mirror across the closing axis's normal swaps the two
 fingers, of which the dataset records one. Episodes whose touch vector holds tactile readings
-(modalities ``tactile`` and ``ft+tactile``) are therefore never flipped.
+(modalities ``tactile`` and ``ft+tactile``) are therefore never flipped. With ``turns=True``
+push episodes, tactile ones included, are also turned (:func:`vtdata.flips.turn_episodes`).
 
 The :class:`EpisodeDataset` holds the part's images as float32 ``[n, 3, H, W]`` in ``[0, 1]``,
 disks, masks, labels and standardised touch in memory (numpy), computed once; an episode is a few
@@ -83,6 +84,7 @@ from vtdata.flips import (
     ft_flip_signs,
     onto_axis,
     single_flips_keep_axis,
+    turn_episodes,
 )
 from vtdata.protocol import closing_axis
 from vtdata.segment import table_masks
@@ -319,6 +321,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         seed: int = 0,
         episodes: EpisodeList | None = None,
         table_margin: int | None = None,
+        turns: bool = False,
     ) -> None:
         check_modality(modality)
         if k < 1:
@@ -333,6 +336,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         self.k = k
         self.modality = modality
         self.augment = augment
+        self.quarter_turns = turns  # with augment: push episodes turned too (flips.turn_episodes)
         self.seed = seed
         self.epoch = 0
         n = self.index.size
@@ -374,6 +378,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         else:
             self._query, self._aff, self._supports = self._check_episodes(episodes, affordances)
         self._flips = np.zeros((self._query.size, 2), dtype=bool)
+        self._turns = np.zeros(self._query.size, dtype=np.int64)
         self.set_epoch(0)
 
     def _check_episodes(
@@ -441,6 +446,9 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
                 self._flips[single & off] = False
         else:
             self._flips[:] = False
+        if self.augment and self.quarter_turns:
+            push = ~self._grasp[self._query]
+            self._turns = np.where(push, rng.integers(0, 4, self._query.size), 0)
 
     def episode(self, i: int) -> dict[str, Any]:
         """Episode ``i`` as in an :class:`EpisodeList` (dataset sample indices)."""
@@ -453,6 +461,10 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
     def flips(self, i: int) -> tuple[bool, bool]:
         """Episode ``i``'s (horizontal, vertical) flips in the current epoch."""
         return bool(self._flips[i, 0]), bool(self._flips[i, 1])
+
+    def turns(self, i: int) -> int:
+        """Episode ``i``'s quarter turns (after its flips) in the current epoch, 0..3."""
+        return int(self._turns[i])
 
     def episode_list(self, meta: dict[str, Any] | None = None) -> EpisodeList:
         """The current epoch's episodes as an :class:`EpisodeList`."""
@@ -500,7 +512,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             raw *= ft_flip_signs(odd[:, None], turned[:, 1:])
             touch = ((raw - mean) / std).astype(np.float32)
         table = {} if self._table is None else {"query_table": arrays[3]}
-        return {
+        batch = {
             **table,
             "query_image": query_image,
             "query_point": np.ascontiguousarray(points[:, 0]),
@@ -513,6 +525,8 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             "support_label": support_label.astype(np.float32),
             "support_angle": np.ascontiguousarray(angles[:, 1:]),
         }
+        turn_episodes(batch, self._turns[ids], self.size)
+        return batch
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         return {k: torch.from_numpy(np.asarray(v[0])) for k, v in self.assemble([i]).items()}

@@ -1,6 +1,7 @@
 """The flips of an episode: horizontal and vertical mirrors of the whole scene (paper III-A),
-applied to points, angles, the wrist F/T and the rotational affordances alike. The rules and why
-they hold are in :mod:`vtdata.episodes`; ``tests/test_mirror.py`` checks them on mirrored scenes.
+applied to points, angles, the wrist F/T and the rotational affordances alike, and the quarter
+turns of push episodes. The rules and why they hold are in :mod:`vtdata.episodes`;
+``tests/test_mirror.py`` checks them on mirrored and turned scenes.
 """
 
 from __future__ import annotations
@@ -89,3 +90,39 @@ def ft_flip_signs(odd: bool | np.ndarray, turned: bool | np.ndarray) -> np.ndarr
     turned = np.asarray(turned, dtype=bool)[..., None]
     one = np.ones(6, dtype=np.float32)
     return np.where(odd, FT_MIRROR, one) * np.where(turned, FT_TURN, one)
+
+
+# --------------------------------------------------------------------------------------------
+# Quarter turns of push episodes
+
+TURNED_FIELDS = ("query_image", "support_image", "support_mask", "query_table")
+
+
+def turn_points(points: np.ndarray, k: int, size: tuple[int, int]) -> np.ndarray:
+    """Points ``[..., 2]`` (x = column, y = row) after ``k`` quarter turns of a square image as
+    ``np.rot90(image, k)`` makes them: each turn ``(x, y) -> (y, W-1-x)``. float32."""
+    h, w = size
+    if h != w:
+        raise ValueError(f"quarter turns need a square image, got {h}x{w}")
+    p = np.asarray(points, dtype=np.float64)
+    for _ in range(k % 4):
+        p = np.stack([p[..., 1], (w - 1) - p[..., 0]], axis=-1)
+    return p.astype(np.float32)
+
+
+def turn_episodes(batch: dict[str, np.ndarray], turns: np.ndarray, size: tuple[int, int]) -> None:
+    """Turn the episodes of an assembled batch in place, episode ``b`` by ``turns[b]`` quarter
+    turns: the images, masks and the table mask (``np.rot90`` over the last two axes), the
+    query's point, and every angle (``a -> a - k pi / 2``: a turn maps +x onto -y). Labels and
+    touch stay: pushing is the same physics in any direction, and the wrist F/T and the tactile
+    pad are read in the push's own frame (``tests/test_mirror.py`` tries turned scenes)."""
+    for k in (1, 2, 3):
+        on = turns == k
+        if not on.any():
+            continue
+        for key in TURNED_FIELDS:
+            if key in batch:
+                batch[key][on] = np.rot90(batch[key][on], k, axes=(-2, -1))
+        batch["query_point"][on] = turn_points(batch["query_point"][on], k, size)
+        for key in ("query_angle", "support_angle"):
+            batch[key][on] = wrap_angle(batch[key][on] - k * np.pi / 2)

@@ -211,6 +211,7 @@ def _train(
         augment=cfg.augment,
         seed=cfg.seed,
         table_margin=table_margin(config),
+        turns=cfg.augment,
     )
     test_loader = _test_loader(
         ds, test_index, cfg, config.modality, stats, affordances, table_margin(config)

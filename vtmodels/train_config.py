@@ -38,7 +38,7 @@ class TrainConfig:
     lr: float | None = None  # None: the recipe's
     weight_decay: float | None = None  # None: the recipe's
     seed: int = 0
-    augment: bool = True  # horizontal and vertical flips (paper III-A)
+    augment: bool = True  # flips (paper III-A), and quarter turns of push episodes
     device: str = "cpu"  # cpu | cuda
     precision: str = "fp32"  # fp32 | bf16
     num_workers: int = 0  # DataLoader worker processes
