@@ -57,13 +57,14 @@ def quarter_turns(poly: Polyomino) -> list[int]:
 def visible_oracle(sim: Simulator, ds: Dataset, index: np.ndarray) -> np.ndarray:
     """Success probability [n, 4] averaged over the poses that give each sample's image."""
     obj = ds.config_object[ds.config[index]]
+    turns = [quarter_turns(poly) for poly in sim.polyominoes]  # per object
     total = np.zeros((index.size, len(AFFORDANCES)))
     count = np.zeros(index.size)
     for k in range(4):
         turned = ds.pose.copy()
         turned[:, 2] = (turned[:, 2] + k * np.pi / 2 + np.pi) % (2 * np.pi) - np.pi
         alt = dataclasses.replace(ds, pose=turned)
-        rows = np.array([k in quarter_turns(sim.polyominoes[o]) for o in obj])
+        rows = np.array([k in turns[o] for o in obj])
         if rows.any():
             total[rows] += success_probability(sim, alt, index[rows])
             count[rows] += 1

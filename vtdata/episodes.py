@@ -491,9 +491,8 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         np.copyto(support_image, colour[..., None, None], where=self._disk[s][:, :, None])
         support_mask = self._mask[s].astype(np.float32)  # (B, K, H, W)
         query_image = self._image[q]  # (B, 3, H, W)
-        arrays = [query_image, support_image, support_mask]
-        if self._table is not None:
-            arrays.append(self._table[q].astype(np.float32))  # (B, H, W)
+        table = {} if self._table is None else {"query_table": self._table[q].astype(np.float32)}
+        arrays = [query_image, support_image, support_mask, *table.values()]
         for on, axis in ((flip_h, -1), (flip_v, -2)):
             if on.any():
                 for arr in arrays:
@@ -511,7 +510,6 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             raw = touch * std + mean
             raw *= ft_flip_signs(odd[:, None], turned[:, 1:])
             touch = ((raw - mean) / std).astype(np.float32)
-        table = {} if self._table is None else {"query_table": arrays[3]}
         batch = {
             **table,
             "query_image": query_image,

@@ -378,6 +378,18 @@ def table_bce(logits: torch.Tensor, batch: Batch) -> torch.Tensor:
     return (F.softplus(logits.float()) * table).sum() / table.sum().clamp(min=1.0)
 
 
+def add_table_term(
+    loss: torch.Tensor, metrics: dict[str, float], logits: torch.Tensor, batch: Batch, weight: float
+) -> torch.Tensor:
+    """``loss + weight * table_bce`` where the weight is set and the batch carries
+    ``query_table`` (``metrics["table_bce"]`` then holds the term), else ``loss`` unchanged."""
+    if not weight or "query_table" not in batch:
+        return loss
+    table = table_bce(logits, batch)
+    metrics["table_bce"] = table.item()
+    return loss + weight * table
+
+
 def table_margin(config: object) -> int | None:
     """The ``table_margin`` an :class:`~vtdata.episodes.EpisodeDataset` needs for a model of
     ``config``: :data:`TABLE_MARGIN_PX` where its loss has the plain-table term, else None."""
@@ -490,10 +502,7 @@ class AGN(nn.Module):
         attention_mse = ((out["attention"] - mask) ** 2).mean(dim=(2, 3)).sum(1).mean()
         loss = bce + self.config.attention_weight * attention_mse
         metrics = {"bce": bce.item(), "attention_mse": attention_mse.item()}
-        if self.config.table_weight and "query_table" in batch:
-            table = table_bce(out["logit"], batch)
-            loss = loss + self.config.table_weight * table
-            metrics["table_bce"] = table.item()
+        loss = add_table_term(loss, metrics, out["logit"], batch, self.config.table_weight)
         metrics["loss"] = loss.item()
         if not self.training:  # evaluation: does the attention map find the exploration disk?
             metrics["attention_auroc"] = pixel_auroc(out["attention"], mask)

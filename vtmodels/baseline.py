@@ -40,6 +40,7 @@ from vtmodels.agn import (
     Batch,
     ImageCNN,
     UpSamplingBlock,
+    add_table_term,
     check_query_pathway,
     dense,
     dense_per_cell,
@@ -48,7 +49,6 @@ from vtmodels.agn import (
     normalisation,
     point_bce,
     query_fc,
-    table_bce,
     tile,
 )
 
@@ -133,10 +133,7 @@ class Baseline(nn.Module):
         self, out: dict[str, torch.Tensor], batch: Batch
     ) -> tuple[torch.Tensor, dict[str, float]]:
         bce = point_bce(out["logit"], batch)
-        loss, metrics = bce, {"bce": bce.item()}
-        if self.config.table_weight and "query_table" in batch:
-            table = table_bce(out["logit"], batch)
-            loss = loss + self.config.table_weight * table
-            metrics["table_bce"] = table.item()
+        metrics = {"bce": bce.item()}
+        loss = add_table_term(bce, metrics, out["logit"], batch, self.config.table_weight)
         metrics["loss"] = loss.item()
         return loss, metrics
