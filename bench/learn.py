@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/learn.py [--profiles sim-ycbusr,sim-vtgp] [--scale 1.0]
         [--models baseline,agn,agn-t] [--settings seen,unseen] [--fold 0] [--recipe fast]
-        [--steps 450] [--eval-every 150] [--precision bf16] [--threads 1] [--png learn.png]
+        [--steps 450] [--eval-every 150] [--precision auto] [--threads 1] [--png learn.png]
         [--lr X] [--warmup N] [--set field=value ...] [--json curve.json] [--train-auroc]
 
 For each simulated dataset (built in memory from its profile, seed 0), setting and model, it
@@ -47,6 +47,7 @@ from vtdata.store import Dataset, affordance_labels
 from vtdata.touch import TouchStats
 from vtmodels import reference
 from vtmodels.agn import pixel_auroc, table_margin
+from vtmodels.evaluate import fastest_precision
 from vtmodels.metrics import auroc
 from vtmodels.predict import predict_scores
 from vtmodels.train import make_optimizer, resolve_model
@@ -279,7 +280,11 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=450)
     p.add_argument("--eval-every", type=int, default=150)
     p.add_argument("--batch", type=int, default=32)
-    p.add_argument("--precision", default="bf16")
+    p.add_argument(
+        "--precision",
+        default="auto",
+        help="fp32, bf16, or auto (bf16 where the CPU has bf16 kernels)",
+    )
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--no-turns", action="store_true", help="flips only: no quarter turns")
@@ -290,6 +295,8 @@ def main() -> None:
     args = p.parse_args()
     args.overrides = dict((k, parse_value(v)) for k, v in (item.split("=", 1) for item in args.set))
     torch.set_num_threads(args.threads)
+    if args.precision == "auto":
+        args.precision = fastest_precision()
     print(
         f"recipe {args.recipe} lr {args.lr or 'recipe'} warmup {args.warmup or 'recipe'}"
         f" overrides {args.overrides} precision {args.precision} threads {args.threads}"

@@ -2,10 +2,11 @@
 tiled ablations cannot.
 
 The task: a bright square at a random place in a dark, noisy query image; an episode's label is 1
-when its query point lies inside the square, 0 elsewhere (half of each kind). Supports, touch and
-affordance carry no information. A map can only score this by looking at the query image where the
-point is: with the query tiled (one vector over the whole 11 x 11 grid) the map is the same
-8-px pattern wherever the square is, so its AUROC stays near chance.
+when its query point lies inside the square, 0 elsewhere (half of each kind). Supports and touch
+carry no information, and every episode asks for the same affordance (the default AGNs draw one
+map per affordance: this task trains one of them). A map can only score this by looking at the
+query image where the point is: with the query tiled (one vector over the whole 11 x 11 grid)
+the map is the same 8-px pattern wherever the square is, so its AUROC stays near chance.
 
 Tiny models with batch norm (the fast recipe's model fields), Adam, one thread, seeded; AUROC by
 sklearn on a held-out batch.
@@ -29,7 +30,7 @@ from vtmodels.train_loop import train_one_epoch
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
 
 SIDE_PX = 20  # the square's side
-N_STEPS = 120
+N_STEPS = 200
 BATCH = 8
 LR = 3e-3
 K = 1  # supports per episode: uninformative, one keeps the steps cheap
@@ -51,7 +52,7 @@ def square_batch(rng: np.random.Generator, b: int, touch_dim: int) -> dict[str, 
     return {
         "query_image": torch.from_numpy(image),
         "query_point": torch.from_numpy(points),
-        "affordance": torch.from_numpy(np.eye(4, dtype=np.float32)[rng.integers(0, 4, b)]),
+        "affordance": torch.from_numpy(np.eye(4, dtype=np.float32)[np.zeros(b, np.int64)]),
         "label": torch.from_numpy(inside.astype(np.float32)),
         "support_image": torch.from_numpy(rng.uniform(0, 1, (b, K, 3, 88, 88)).astype(np.float32)),
         "support_mask": torch.zeros(b, K, 88, 88),

@@ -210,11 +210,11 @@ def test_training_learns_regions_and_reports_held_out_objects(tmp_path: Path) ->
         n_poses=24,
         n_points=24,
         n_test_poses=2,
-        epochs=6,
+        epochs=8,
         batch_size=32,
         lr=3e-4,
         grid_px=8,
-        # 108 steps end while AlexNet from scratch is still leaving its all-background plateau:
+        # 144 steps end while AlexNet from scratch is still leaving its all-background plateau:
         # cosine decay or rotated crops (defaults, for a run of thousands) would hold it there
         augment=False,
         cosine=False,

@@ -275,6 +275,22 @@ def test_tiled_maps_repeat_with_the_upsampling_stride_and_spatial_maps_do_not(na
         assert torch.equal(inner, shifted) is periodic, model_name
 
 
+def test_affordance_heads_read_the_queried_affordances_map() -> None:
+    """With ``affordance_heads`` the USB draws one map per affordance and the output is the
+    queried one's: the same logits as the head's channel, for every affordance of a batch."""
+    model = build_tiny("agn", affordance_heads=True).eval()
+    batch = tiny_batch_for(model, b=4, seed=2)
+    batch["affordance"] = torch.eye(4)
+    with torch.no_grad():
+        got = model(batch)["logit"]
+        heads: dict[str, torch.Tensor] = {}
+        model.usb.register_forward_hook(lambda m, i, o: heads.update(out=o))
+        model(batch)
+    assert heads["out"].shape == (4, 4, 88, 88)
+    for a in range(4):
+        assert torch.equal(got[a, 0], heads["out"][a, a].float())
+
+
 def test_pixel_auroc_is_sklearns_with_ties() -> None:
     rng = np.random.default_rng(3)
     labels = rng.random((2, 3, 88, 88)) < 0.02

@@ -104,6 +104,22 @@ entry in :mod:`vtmodels.registry`):
   by colour as for the ``centroid`` reference (:func:`vtdata.segment.table_masks`; the margin
   keeps the pixels just outside a face, where a push's fingertip touches, out of the term). An
   empty table affords neither a grasp nor a push, so this adds true labels, not a prior.
+* **One map per affordance** (``affordance_heads``). The paper gives the affordance type to the
+  CQB as an input (one-hot, MLP to 64, merged with the query); read as the only place it
+  enters, one map must serve every affordance, and the same pixel's labels for ``push_cw`` and
+  ``push_ccw`` are nearly opposite, so the gradients of the two affordances' episodes cancel
+  until the merge learns to gate whole channel sets by the one-hot. Our default keeps that
+  input and makes the USB's last 1x1 convolution draw one map per affordance, reading the
+  queried one, as Mask R-CNN (cited by the paper) predicts one mask per class and uses the
+  class's own. The single map is ``affordance_heads=False`` (registry entry ``agn-t-onemap``;
+  the tiled ablations keep it too, being the literal reading). Measured on sim-vtgp (seen, fold
+  0, vision only, trained on ``push_cw`` and ``push_ccw``, fast recipe, fp32, one thread, 600
+  steps; ``bench/learn.py --models agn --set modality=none --affordance push_cw --affordance
+  push_ccw --train-auroc --set affordance_heads=...``): test AUROC cw / ccw 0.484 / 0.477 with
+  one map (0.519 / 0.534 on training episodes), 0.833 / 0.836 with one map per affordance
+  (0.783 / 0.797); trained on ``push_cw`` alone, where no other affordance shares the map, a
+  single map reaches 0.754 by then. The loss is unchanged: eq. 1 reads the map of the queried
+  affordance at the query's point.
 * **Initialisation.** Not given; He (Kaiming) uniform weights for ReLU and zero biases, drawn
   from an explicit ``torch.Generator`` (:func:`init_parameters`).
 * **The query's point** is the nearest pixel, ``(round(y), round(x))`` clamped into the image,
@@ -147,6 +163,7 @@ class AGNConfig:
     upsample_kernel: int = 6  # ConvTranspose kernel: 6 (output_padding 0) or 5 (output_padding 1)
     attention_weight: float = 1.0  # lambda in the loss
     table_weight: float = 0.0  # weight of the plain-table term of the loss; 0 is eq. 1 exactly
+    affordance_heads: bool = True  # one output map per affordance, the queried one's is read
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
@@ -289,7 +306,7 @@ class UpSamplingBlock(nn.Module):
     its ReLU.
     """
 
-    def __init__(self, channels: int, kernel: int, norm: str = "none") -> None:
+    def __init__(self, channels: int, kernel: int, norm: str = "none", maps: int = 1) -> None:
         super().__init__()
         output_padding = 6 - kernel  # out = 2 * in - 6 + kernel + output_padding
 
@@ -304,7 +321,7 @@ class UpSamplingBlock(nn.Module):
         self.layers = nn.Sequential(
             *up(c), *halve(c),  # (B, C/2, 22, 22)
             *up(c // 2), *halve(c // 2),  # (B, C/4, 44, 44)
-            *up(c // 4), nn.Conv2d(c // 4, 1, 1, 1, 0),  # (B, 1, 88, 88)
+            *up(c // 4), nn.Conv2d(c // 4, maps, 1, 1, 0),  # (B, maps, 88, 88)
         )  # fmt: skip
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
@@ -439,7 +456,8 @@ class AGN(nn.Module):
         self.reduce = (
             dense_per_cell(3 * d, d, norm) if config.channel_reduction == "conv1x1" else None
         )
-        self.usb = UpSamplingBlock(d, config.upsample_kernel, norm)
+        maps = config.n_affordances if config.affordance_heads else 1
+        self.usb = UpSamplingBlock(d, config.upsample_kernel, norm, maps)
         init_parameters(self, generator or torch.Generator().manual_seed(0))
 
     @property
@@ -474,7 +492,9 @@ class AGN(nn.Module):
             fused = self.reduce(fused)  # (B, 64, 11, 11)
         else:
             fused = reduce_channels_by_interpolation(fused, self.config.feature_dim)
-        logit = self.usb(fused).float()  # (B, 1, 88, 88)
+        logit = self.usb(fused).float()  # (B, 1, 88, 88), or (B, A, 88, 88) with heads
+        if self.config.affordance_heads:  # the queried affordance's map
+            logit = (logit * batch["affordance"].float()[:, :, None, None]).sum(1, keepdim=True)
 
         attention = F.interpolate(
             attention_logits.float(),

@@ -39,7 +39,8 @@ BUDGETS: dict[str, Budget] = {
         max_steps_per_epoch=None,
         max_steps=800,
         description="800 optimiser steps per fold with the fast recipe (batch norm, Adam 2e-3"
-        " after a warm-up): about 0.4 s per bf16 step on one core, so about 5 min per fold",
+        " after a warm-up): an AGN-T step takes about 0.4 s in bf16 on one core with bf16"
+        " kernels (AMX), about 1.3 s in fp32 on one AVX2 core, so 5 to 18 min per fold",
     ),
     "paper": Budget(
         "paper",

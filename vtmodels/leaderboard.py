@@ -88,6 +88,7 @@ MODEL_ORDER = (
     "agn-vision",
     "agn-t-k5",
     "agn-t-interp",
+    "agn-t-onemap",
     "baseline-tiled",
     "agn-tiled",
     "agn-t-tiled",

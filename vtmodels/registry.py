@@ -27,9 +27,13 @@ MODELS: dict[str, tuple[type[AffordanceModel], ModelConfig]] = {
     "agn-vision": (AGN, AGNConfig(modality="none")),
     "agn-t-k5": (AGN, AGNConfig(modality="ft+tactile", upsample_kernel=5)),
     "agn-t-interp": (AGN, AGNConfig(modality="ft+tactile", channel_reduction="interpolate")),
+    "agn-t-onemap": (AGN, AGNConfig(modality="ft+tactile", affordance_heads=False)),
     "baseline-tiled": (Baseline, BaselineConfig(query_pathway="tiled")),
-    "agn-tiled": (AGN, AGNConfig(modality="ft", query_pathway="tiled")),
-    "agn-t-tiled": (AGN, AGNConfig(modality="ft+tactile", query_pathway="tiled")),
+    "agn-tiled": (AGN, AGNConfig(modality="ft", query_pathway="tiled", affordance_heads=False)),
+    "agn-t-tiled": (
+        AGN,
+        AGNConfig(modality="ft+tactile", query_pathway="tiled", affordance_heads=False),
+    ),
 }
 
 

@@ -135,6 +135,12 @@ NOTES: dict[str, RecipeNotes] = {
         PAPER,
         _TRAIN_AGN.format(name="agn-t-interp"),
     ),
+    "agn-t-onemap": RecipeNotes(
+        "",
+        "III-A (one map for every affordance, ablation)",
+        PAPER,
+        _TRAIN_AGN.format(name="agn-t-onemap"),
+    ),
     "baseline-tiled": RecipeNotes(
         "",
         "III-A (literal query pathway, ablation)",
