@@ -16,7 +16,8 @@ Blocks, as the paper names them (shapes for the default config, ``B`` episodes, 
          mean over positive supports --> (B,64), over negative supports --> (B,64), each tiled
     USB  concat (B,192,11,11) --reduce--> (B,64,11,11)
          --[ConvT x2, conv3x3 /2]--> (B,32,22,22) --[ConvT x2, conv3x3 /2]--> (B,16,44,44)
-         --[ConvT x2, conv1x1]--> (B,1,88,88) --sigmoid--> M
+         --[ConvT x2, conv1x1]--> (B,4,88,88), one map per affordance --the queried one's-->
+         (B,1,88,88) --sigmoid--> M
 
 Loss (paper eq. 1, written as a quantity to minimise)::
 
@@ -104,22 +105,20 @@ entry in :mod:`vtmodels.registry`):
   by colour as for the ``centroid`` reference (:func:`vtdata.segment.table_masks`; the margin
   keeps the pixels just outside a face, where a push's fingertip touches, out of the term). An
   empty table affords neither a grasp nor a push, so this adds true labels, not a prior.
-* **One map per affordance** (``affordance_heads``). The paper gives the affordance type to the
-  CQB as an input (one-hot, MLP to 64, merged with the query); read as the only place it
-  enters, one map must serve every affordance, and the same pixel's labels for ``push_cw`` and
-  ``push_ccw`` are nearly opposite, so the gradients of the two affordances' episodes cancel
-  until the merge learns to gate whole channel sets by the one-hot. Our default keeps that
-  input and makes the USB's last 1x1 convolution draw one map per affordance, reading the
-  queried one, as Mask R-CNN (cited by the paper) predicts one mask per class and uses the
-  class's own. The single map is ``affordance_heads=False`` (registry entry ``agn-t-onemap``;
-  the tiled ablations keep it too, being the literal reading). Measured on sim-vtgp (seen, fold
-  0, vision only, trained on ``push_cw`` and ``push_ccw``, fast recipe, fp32, one thread, 600
-  steps; ``bench/learn.py --models agn --set modality=none --affordance push_cw --affordance
-  push_ccw --train-auroc --set affordance_heads=...``): test AUROC cw / ccw 0.484 / 0.477 with
-  one map (0.519 / 0.534 on training episodes), 0.833 / 0.836 with one map per affordance
-  (0.783 / 0.797); trained on ``push_cw`` alone, where no other affordance shares the map, a
-  single map reaches 0.754 by then. The loss is unchanged: eq. 1 reads the map of the queried
-  affordance at the query's point.
+* **One map per affordance** (``affordance_heads``). The paper gives the affordance type to the CQB
+  as an input (one-hot, MLP to 64, merged with the query); read as the only place it enters, one map
+  must serve every affordance, and the same pixel's labels for ``push_cw`` and ``push_ccw`` are
+  nearly opposite, so the two affordances' episodes pull the same map in opposite directions unless
+  the merge learns to gate whole channel sets by the one-hot. Our default keeps that input and makes
+  the USB's last 1x1 convolution draw one map per affordance, reading the queried one, as Mask R-CNN
+  (cited by the paper) predicts one mask per class and uses the class's own. The single map is
+  ``affordance_heads=False`` (registry entry ``agn-t-onemap``; the tiled ablations keep it too,
+  being the literal reading). Measured on sim-vtgp (seen, fold 0, vision only, trained on
+  ``push_cw`` and ``push_ccw``, fast recipe, fp32, one thread, 600 steps; ``bench/learn.py --models
+  agn --set modality=none --affordance push_cw --affordance push_ccw --train-auroc --set
+  affordance_heads=...``): test AUROC cw / ccw 0.484 / 0.477 with one map (0.519 / 0.534 on training
+  episodes), 0.833 / 0.836 with one map per affordance (0.783 / 0.797). The loss is unchanged: eq. 1
+  reads the map of the queried affordance at the query's point.
 * **Initialisation.** Not given; He (Kaiming) uniform weights for ReLU and zero biases, drawn
   from an explicit ``torch.Generator`` (:func:`init_parameters`).
 * **The query's point** is the nearest pixel, ``(round(y), round(x))`` clamped into the image,
@@ -299,9 +298,10 @@ class ChannelAttention(nn.Module):
 
 class UpSamplingBlock(nn.Module):
     """USB: three groups of ConvTranspose (stride 2, padding 2, channels kept, size doubled) and a
-    conv; the first two convs are 3x3 and halve the channels, the last is 1x1 to one channel.
+    conv; the first two convs are 3x3 and halve the channels, the last is 1x1 to ``maps`` channels.
 
-    (B, C, 11, 11) -> (B, C/2, 22, 22) -> (B, C/4, 44, 44) -> (B, 1, 88, 88) logits (no sigmoid).
+    (B, C, 11, 11) -> (B, C/2, 22, 22) -> (B, C/4, 44, 44) -> (B, maps, 88, 88) logits (no
+    sigmoid).
     With ``norm="batch"`` every layer but the last 1x1 conv is followed by a BatchNorm2d before
     its ReLU.
     """
