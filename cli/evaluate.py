@@ -97,8 +97,8 @@ def eval_command(
     recipe: str = typer.Option(
         None,
         "--recipe",
-        help="Training recipe: fast (batch norm, Adam 2e-3 after a warm-up) or paper (Adam 5e-4,"
-        " no normalisation); default: the budget's.",
+        help="Training recipe: fast (batch norm, Adam 2e-3 after a warm-up), narrow (fast at half"
+        " the CNN widths) or paper (Adam 5e-4, no normalisation); default: the budget's.",
     ),
     splits: Path = typer.Option(
         None, "--splits", help="Use this split file (default: RESULTS/splits.json, made if absent)."

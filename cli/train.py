@@ -77,8 +77,9 @@ def _make_command(name: str) -> Any:
         recipe: str = typer.Option(
             DEFAULT_RECIPE,
             "--recipe",
-            help=f"Training recipe: {', '.join(RECIPES)} (default {DEFAULT_RECIPE}; paper: the "
-            "paper's Adam 5e-4, weight decay 2e-4, no normalisation).",
+            help=f"Training recipe: {', '.join(RECIPES)} (default {DEFAULT_RECIPE}; narrow: fast"
+            " at half the CNN widths; paper: the paper's Adam 5e-4, weight decay 2e-4, no"
+            " normalisation).",
         ),
         lr: float | None = typer.Option(
             None, "--lr", help="Adam learning rate (default: the recipe's; paper: 5e-4)."

@@ -71,6 +71,20 @@ def assert_same_weights(a: Path, b: Path) -> None:
     assert (a / "model.safetensors").read_bytes() == (b / "model.safetensors").read_bytes()
 
 
+def test_narrow_recipe_halves_the_widths_but_a_tiny_model_keeps_its_own() -> None:
+    """The narrow recipe sets CNN widths 8, 16 and 32 with the fast recipe's batch norm; the
+    registered widths are 16, 32, 64, and a tiny model (tests) keeps 4, 8, 16 under any recipe."""
+    name, config, model = resolve_model(tiny_cfg(tiny=False, recipe="narrow"))
+    assert name == "agn-t" and (config.conv_channels, config.feature_dim) == ((8, 16), 32)
+    assert config.norm == "batch" and config.table_weight == 1.0
+    assert model.query_cnn.layers[0].out_channels == 8
+    assert model.usb.layers[-1].in_channels == 32 // 4
+    _, full, _ = resolve_model(tiny_cfg(tiny=False, recipe="fast"))
+    assert (full.conv_channels, full.feature_dim) == ((16, 32), 64)
+    _, tiny, _ = resolve_model(tiny_cfg(recipe="narrow"))
+    assert (tiny.conv_channels, tiny.feature_dim, tiny.norm) == ((4, 8), 16, "batch")
+
+
 def test_tiny_agn_t_loss_falls_on_a_tiny_sim_dataset() -> None:
     ds = simulate("sim-vtgp", seed=0, scale=0.05)  # 284 samples, F/T and tactile
     splits = splits_from_dict(make_splits(ds, n_folds=5, seed=0))

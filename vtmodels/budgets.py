@@ -30,17 +30,19 @@ BUDGETS: dict[str, Budget] = {
         epochs=1000,
         max_steps_per_epoch=None,
         max_steps=300,
-        description="the quickstart's: 300 optimiser steps per fold with the fast recipe (about"
-        " 2 CPU-minutes per fold)",
+        description="the quickstart's: 300 optimiser steps per fold with the narrow recipe (about"
+        " 2.5 CPU-minutes per fold in fp32 on one AVX2 core)",
+        recipe="narrow",
     ),
     "cpu": Budget(
         "cpu",
         epochs=1000,
         max_steps_per_epoch=None,
-        max_steps=800,
-        description="800 optimiser steps per fold with the fast recipe (batch norm, Adam 2e-3"
-        " after a warm-up): an AGN-T step takes about 0.4 s in bf16 on one core with bf16"
-        " kernels (AMX), about 1.3 s in fp32 on one AVX2 core, so 5 to 18 min per fold",
+        max_steps=600,
+        description="600 optimiser steps per fold with the narrow recipe (the fast recipe's batch"
+        " norm and Adam 2e-3 after a warm-up, at half the widths): an AGN-T step takes about"
+        " 0.5 s in fp32 on one AVX2 core, so about 5 to 6 min per fold",
+        recipe="narrow",
     ),
     "paper": Budget(
         "paper",

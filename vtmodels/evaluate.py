@@ -35,12 +35,13 @@ an error, not silently mixed in.
 (:data:`vtmodels.recipes.RECIPES`); all of them are recorded in every results file (``budget``,
 ``epochs``, ``max_steps_per_epoch``, ``max_steps``, ``recipe``):
 
-* ``quick``, 1 epoch x 3 steps, fast recipe: shows the chain working (``vt quickstart``).
-* ``cpu``, 800 optimiser steps per fold, fast recipe (batch norm, Adam 2e-3 after a 50-step
-  warm-up). On the development machine a bf16 step of AGN at batch 32, k = 5 takes about 0.4 s
-  on one core (``bench/learn.py``), so a fold trains in about 5 min and the 50 folds of
-  baseline + AGN + AGN-T on sim-vtgp and baseline + AGN on sim-ycbusr, both settings, take about
-  2.2 h with ``--jobs 2``: an estimate from the step time, not a measured run.
+* ``quick``, 300 optimiser steps per fold, narrow recipe: the chain working on real figures
+  (``vt quickstart``).
+* ``cpu``, 600 optimiser steps per fold, narrow recipe (:data:`vtmodels.recipes.RECIPES`: batch
+  norm, Adam 2e-3 after a 50-step warm-up, CNN widths 8, 16, 32). An AGN-T step at batch 32,
+  k = 5 takes about 0.5 s in fp32 on one AVX2 core (``bench/learn.py``), so the 50 folds of
+  baseline + AGN + AGN-T on sim-vtgp and baseline + AGN on sim-ycbusr, both settings, train in
+  about 50 x 600 x 0.5 s / 2 jobs = 2.1 h with ``--jobs 2``, before scoring.
 * ``paper``, 1000 full epochs with the paper's recipe: on full-size sim-vtgp one epoch is about
   300 steps, so about 300 000 steps per fold: days per fold on a CPU, a GPU budget.
 

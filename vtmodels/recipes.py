@@ -83,6 +83,30 @@ class TrainingRecipe:
 # --max-steps-per-epoch 100, the README's tour) has its maximum in the image corner (87, 0) at
 # W = 0.1 and on the object at W = 1, so the recipe takes W = 1 and its cost of about 0.02-0.04
 # AUROC at these short budgets.
+# The narrow recipe: on a CPU without bf16 kernels (AVX2 only) a full-width AGN-T step in fp32
+# takes 1.35-1.5 s on one core, at half the widths (CNN 8, 16, 32 channels) 0.46-0.60 s. Per
+# step the two learn about alike (fp32, one thread, bench/learn.py --precision fp32 --set
+# 'conv_channels=[8,16]' --set feature_dim=32, or without the two for full width):
+#
+#   sim-ycbusr AGN, seen, fold 0, test AUROC at 300 / 600 / 900 / 1200 / 1500 steps (centroid 0.802)
+#     narrow                     0.818 / 0.823 / 0.890 / 0.893 / 0.898   813 CPU-s
+#     full width (bf16, AMX)     0.811 at 300, 0.905 at 1000, 0.918 at 1500
+#   sim-vtgp AGN-T, seen, fold 0, grasp / translate / cw / ccw at 400 and 800 steps
+#     narrow       400: 0.803 / 0.651 / 0.547 / 0.476    800: 0.831 / 0.625 / 0.546 / 0.493
+#     full width   400: 0.800 / 0.599 / 0.488 / 0.471    800: 0.849 / 0.510 / 0.541 / 0.591
+#
+# so at the same CPU time the narrow network has taken 2.5 times as many steps.
+_FAST = TrainingRecipe(
+    "fast",
+    lr=2e-3,
+    weight_decay=2e-4,
+    schedule="warmup",
+    warmup_steps=50,
+    model_overrides=(("norm", "batch"), ("table_weight", 1.0)),
+    description="batch normalisation after every convolution, Adam lr 2e-3 after a 50-step"
+    " linear warm-up, weight decay 2e-4, and the plain table around the object supervised"
+    " as failure (bench/learn.py)",
+)
 RECIPES: dict[str, TrainingRecipe] = {
     "paper": TrainingRecipe(
         "paper",
@@ -91,19 +115,18 @@ RECIPES: dict[str, TrainingRecipe] = {
         description="section III-A literally: Adam lr 5e-4, weight decay 2e-4, constant; no"
         " normalisation layers",
     ),
-    "fast": TrainingRecipe(
-        "fast",
-        lr=2e-3,
-        weight_decay=2e-4,
-        schedule="warmup",
-        warmup_steps=50,
-        model_overrides=(("norm", "batch"), ("table_weight", 1.0)),
-        description="batch normalisation after every convolution, Adam lr 2e-3 after a 50-step"
-        " linear warm-up, weight decay 2e-4, and the plain table around the object supervised"
-        " as failure (bench/learn.py)",
+    "fast": _FAST,
+    "narrow": dataclasses.replace(
+        _FAST,
+        name="narrow",
+        model_overrides=(*_FAST.model_overrides, ("conv_channels", (8, 16)), ("feature_dim", 32)),
+        description="fast at half the widths (CNN channels 8, 16, 32; 32-d features): a step"
+        " about 2.5x cheaper in fp32, about as good per step (bench/learn.py)",
     ),
 }
 DEFAULT_RECIPE = "fast"
+# Width fields a recipe may set; a tiny model (tests) keeps its own.
+WIDTH_FIELDS = ("conv_channels", "feature_dim", "attention_reduction")
 
 
 def training_recipe(name: str) -> TrainingRecipe:
@@ -114,4 +137,11 @@ def training_recipe(name: str) -> TrainingRecipe:
         raise VtError(f"unknown recipe {name!r}; known recipes: {', '.join(RECIPES)}") from None
 
 
-__all__ = ["DEFAULT_RECIPE", "RECIPES", "SCHEDULES", "TrainingRecipe", "training_recipe"]
+__all__ = [
+    "DEFAULT_RECIPE",
+    "RECIPES",
+    "SCHEDULES",
+    "WIDTH_FIELDS",
+    "TrainingRecipe",
+    "training_recipe",
+]
