@@ -311,3 +311,26 @@ def test_attention_auroc_is_reported_in_eval_mode_only() -> None:
         _, eval_metrics = model.loss_from_outputs(out, batch)
     assert "attention_auroc" not in train_metrics
     assert eval_metrics["attention_auroc"] == pixel_auroc(out["attention"], batch["support_mask"])
+
+
+@pytest.mark.parametrize("name", ["baseline", "agn-t"])
+@pytest.mark.parametrize("context", [0, 3])
+def test_context_convolutions_let_the_far_corner_of_the_query_reach_the_map(
+    name: str, context: int
+) -> None:
+    """Without ``context`` a query pixel reaches the map only within the CNN and USB's receptive
+    field (well under the 88 px image); three dilated 3x3 convolutions on the 11 x 11 map let the
+    top-left 8 x 8 px of the query image change the map at the bottom-right corner."""
+    model = build_tiny(name, context=context).eval()
+    batch = tiny_batch_for(model, b=1, seed=4)
+    changed = {k: v.clone() for k, v in batch.items()}
+    changed["query_image"][:, :, :8, :8] = 1.0 - changed["query_image"][:, :, :8, :8]
+    with torch.no_grad():
+        a, b = model(batch)["logit"][0, 0], model(changed)["logit"][0, 0]
+    assert not torch.equal(a[:8, :8], b[:8, :8])  # the near corner moves either way
+    assert torch.equal(a[-8:, -8:], b[-8:, -8:]) is (context == 0)
+
+
+def test_context_is_checked() -> None:
+    with pytest.raises(VtError, match="context 4"):
+        AGNConfig(context=4)

@@ -119,6 +119,15 @@ entry in :mod:`vtmodels.registry`):
   affordance_heads=...``): test AUROC cw / ccw 0.484 / 0.477 with one map (0.519 / 0.534 on training
   episodes), 0.833 / 0.836 with one map per affordance (0.783 / 0.797). The loss is unchanged: eq. 1
   reads the map of the queried affordance at the query's point.
+* **Context before the USB** (``context``, default 0: none). With the spatial query pathway a
+  map pixel sees the query image only within about 43 px (``tests/test_models.py``), while a push's
+  outcome depends on where the whole object's centre of mass lies relative to the push line.
+  ``context = n`` adds ``n`` residual dilated 3x3 convolutions (dilations 1, 2, 4) on the fused
+  11 x 11 map (:class:`ContextBlock`; 67 px with two, the whole image with three). Measured on
+  sim-vtgp (AGN-T, seen, fold 0, narrow recipe, fp32, one thread; grasp / translate / cw / ccw):
+  after 1200 steps, no context 0.839 / 0.656 / 0.638 / 0.558; two, seed 0 0.854 / 0.715 / 0.851 /
+  0.802 and seed 1 0.863 / 0.657 / 0.490 / 0.579; three 0.881 / 0.670 / 0.623 / 0.592. Two seeds
+  of the same network differ more than the settings do, so the default stays without it.
 * **Initialisation.** Not given; He (Kaiming) uniform weights for ReLU and zero biases, drawn
   from an explicit ``torch.Generator`` (:func:`init_parameters`).
 * **The query's point** is the nearest pixel, ``(round(y), round(x))`` clamped into the image,
@@ -142,6 +151,7 @@ QUERY_PATHWAYS = ("spatial", "tiled")
 NORMS = ("none", "batch")
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
 UPSAMPLE_KERNELS = (5, 6)  # kernel + output_padding = 6 doubles the size at stride 2, padding 2
+MAX_CONTEXT = 3  # dilations 1, 2, 4 already span the 11 x 11 grid
 TABLE_MARGIN_PX = 3  # table pixels this close to the object are not supervised (pushes touch it)
 
 Batch = dict[str, torch.Tensor]
@@ -163,6 +173,7 @@ class AGNConfig:
     attention_weight: float = 1.0  # lambda in the loss
     table_weight: float = 0.0  # weight of the plain-table term of the loss; 0 is eq. 1 exactly
     affordance_heads: bool = True  # one output map per affordance, the queried one's is read
+    context: int = 0  # residual dilated 3x3 convs on the fused 11 x 11 map before the USB
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
@@ -179,6 +190,7 @@ class AGNConfig:
                 f"upsample_kernel {self.upsample_kernel} cannot double 11 -> 22 at stride 2, "
                 "padding 2: use 6 (output_padding 0) or 5 (output_padding 1)"
             )
+        check_context(self.context)
         if self.feature_dim % self.attention_reduction or self.feature_dim % 4:
             raise VtError(
                 f"feature_dim {self.feature_dim} must be divisible by 4 and by "
@@ -242,6 +254,37 @@ def dense_per_cell(n_in: int, n_out: int, norm: str = "none") -> nn.Sequential:
     """:func:`dense` applied at every cell of a map: ``relu(conv1x1(x))`` (a BatchNorm2d before
     the ReLU with ``norm="batch"``), (B, n_in, H, W) -> (B, n_out, H, W)."""
     return nn.Sequential(nn.Conv2d(n_in, n_out, 1), *normalisation(norm, n_out), nn.ReLU())
+
+
+def check_context(n: int) -> None:
+    if not 0 <= n <= MAX_CONTEXT:
+        raise VtError(f"context {n}: expected 0 to {MAX_CONTEXT} dilated convolutions")
+
+
+class ContextBlock(nn.Module):
+    """``n`` residual 3x3 convolutions on the 11 x 11 fused map, dilations 1, 2, 4, ...:
+    ``x <- relu(x + BN(conv(x)))`` (no BN with ``norm="none"``), channels and size kept.
+
+    Each widens the receptive field by ``dilation`` cells (8 px) on every side. A query pixel in
+    the image's corner changes the map up to 43 px away without them, 67 px with two and across
+    the whole 88 x 88 image with three (``tests/test_models.py``; see the module docstring).
+    """
+
+    def __init__(self, channels: int, n: int, norm: str = "none") -> None:
+        super().__init__()
+        check_context(n)
+        self.layers = nn.ModuleList(
+            nn.Sequential(
+                nn.Conv2d(channels, channels, 3, padding=2**i, dilation=2**i),
+                *normalisation(norm, channels),
+            )
+            for i in range(n)
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for layer in self.layers:
+            x = F.relu(x + layer(x))
+        return x
 
 
 def check_query_pathway(pathway: str) -> None:
@@ -456,6 +499,7 @@ class AGN(nn.Module):
         self.reduce = (
             dense_per_cell(3 * d, d, norm) if config.channel_reduction == "conv1x1" else None
         )
+        self.context = ContextBlock(d, config.context, norm)
         maps = config.n_affordances if config.affordance_heads else 1
         self.usb = UpSamplingBlock(d, config.upsample_kernel, norm, maps)
         init_parameters(self, generator or torch.Generator().manual_seed(0))
@@ -492,7 +536,7 @@ class AGN(nn.Module):
             fused = self.reduce(fused)  # (B, 64, 11, 11)
         else:
             fused = reduce_channels_by_interpolation(fused, self.config.feature_dim)
-        logit = self.usb(fused).float()  # (B, 1, 88, 88), or (B, A, 88, 88) with heads
+        logit = self.usb(self.context(fused)).float()  # (B, 1 or A affordances, 88, 88)
         if self.config.affordance_heads:  # the queried affordance's map
             logit = (logit * batch["affordance"].float()[:, :, None, None]).sum(1, keepdim=True)
 

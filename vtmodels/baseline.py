@@ -38,9 +38,11 @@ from vtmodels.agn import (
     FEATURE_GRID,
     UPSAMPLE_KERNELS,
     Batch,
+    ContextBlock,
     ImageCNN,
     UpSamplingBlock,
     add_table_term,
+    check_context,
     check_query_pathway,
     dense,
     dense_per_cell,
@@ -65,6 +67,7 @@ class BaselineConfig:
     feature_dim: int = 64
     upsample_kernel: int = 6
     table_weight: float = 0.0  # as AGNConfig.table_weight
+    context: int = 0  # as AGNConfig.context
 
     def __post_init__(self) -> None:
         if self.affordance not in AFFORDANCES:
@@ -73,6 +76,7 @@ class BaselineConfig:
             raise VtError(f"modality {self.modality!r} is not one of {', '.join(MODALITIES)}")
         check_query_pathway(self.query_pathway)
         normalisation(self.norm, 1)
+        check_context(self.context)
         if self.upsample_kernel not in UPSAMPLE_KERNELS:
             raise VtError(f"upsample_kernel {self.upsample_kernel} must be 5 or 6")
         if self.feature_dim % 4:
@@ -102,6 +106,7 @@ class Baseline(nn.Module):
         self.touch_mlp = dense(config.touch_dim, d) if config.touch_dim else None
         self.support_merge = dense(2 * d if self.touch_mlp else d, d)
         self.reduce = dense_per_cell(3 * d, d, config.norm)
+        self.context = ContextBlock(d, config.context, config.norm)
         self.usb = UpSamplingBlock(d, config.upsample_kernel, config.norm)
         init_parameters(self, generator or torch.Generator().manual_seed(0))
 
@@ -122,7 +127,7 @@ class Baseline(nn.Module):
         supports = self.support_merge(vision).reshape(b, k, -1)  # (B, K, 64)
         positive, negative = group_means(supports, batch["support_label"])  # 2 x (B, 64)
         fused = torch.cat([query, tile(positive), tile(negative)], 1)  # (B, 192, 11, 11)
-        logit = self.usb(self.reduce(fused)).float()  # (B, 1, 88, 88)
+        logit = self.usb(self.context(self.reduce(fused))).float()  # (B, 1, 88, 88)
         return {"map": torch.sigmoid(logit), "logit": logit}
 
     def loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
