@@ -4,6 +4,7 @@
         [--models baseline,agn,agn-t] [--settings seen,unseen] [--fold 0] [--recipe fast]
         [--steps 450] [--eval-every 150] [--precision auto] [--threads 1] [--png learn.png]
         [--lr X] [--warmup N] [--set field=value ...] [--json curve.json] [--train-auroc]
+        [--seed 0]
 
 For each simulated dataset (built in memory from its profile, seed 0), setting and model, it
 trains on fold 0's training part (the 5-fold split of seed 0; fresh supports and flips every
@@ -113,6 +114,7 @@ def run_curve(
         lr=args.lr,
         model_overrides=tuple(args.overrides.items()),
         precision=args.precision,
+        seed=args.seed,
     )
     recipe = cfg.training_recipe
     if args.warmup is not None:
@@ -128,7 +130,7 @@ def run_curve(
         stats=stats,
         affordances=affordances,
         augment=not args.no_augment,
-        seed=0,
+        seed=args.seed,
         table_margin=table_margin(config),
         turns=not args.no_augment and not args.no_turns,
     )
@@ -156,7 +158,7 @@ def run_curve(
             got = list(itertools.islice(batches, n - len(chunk)))
             if not got:
                 train_set.set_epoch(epoch)
-                batches = iter(episode_loader(train_set, args.batch, True, 0))
+                batches = iter(episode_loader(train_set, args.batch, True, args.seed))
                 epoch += 1
             chunk += got
         t0 = time.process_time()
@@ -280,6 +282,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=450)
     p.add_argument("--eval-every", type=int, default=150)
     p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--seed", type=int, default=0, help="seed of weights, supports, flips, order")
     p.add_argument(
         "--precision",
         default="auto",
