@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -159,9 +160,11 @@ def eval_command(
         for train_cmd, score_cmd in emit_jobs(data, output, cfg, splits_path=splits):
             typer.echo(f"{train_cmd} && {score_cmd}")
         return
+    t0 = time.perf_counter()
     with progress_bar("train + score", "folds") as progress:
         summary = evaluate(data, output, cfg, splits_path=splits, progress=progress)
     print_summary(summary, console)
+    console.print(f"took {time.perf_counter() - t0:.0f} s with --jobs {cfg.jobs}")
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import shlex
 import shutil
 import sys
@@ -224,6 +225,7 @@ def test_vt_eval_end_to_end_resume_and_determinism(
     ]  # fmt: skip
     code, stdout, err = _vt(capsys, monkeypatch, *args)
     assert code == 0, err
+    assert re.search(r"took \d+ s with --jobs 1", stdout), stdout[-300:]
     with (out / "leaderboard.csv").open(newline="") as f:
         rows = list(csv.reader(f))
     assert rows[0][: len(DESIGN_COLUMNS)] == DESIGN_COLUMNS
