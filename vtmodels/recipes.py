@@ -125,8 +125,6 @@ RECIPES: dict[str, TrainingRecipe] = {
     ),
 }
 DEFAULT_RECIPE = "fast"
-# Width fields a recipe may set; a tiny model (tests) keeps its own.
-WIDTH_FIELDS = ("conv_channels", "feature_dim", "attention_reduction")
 
 
 def training_recipe(name: str) -> TrainingRecipe:
@@ -137,11 +135,4 @@ def training_recipe(name: str) -> TrainingRecipe:
         raise VtError(f"unknown recipe {name!r}; known recipes: {', '.join(RECIPES)}") from None
 
 
-__all__ = [
-    "DEFAULT_RECIPE",
-    "RECIPES",
-    "SCHEDULES",
-    "WIDTH_FIELDS",
-    "TrainingRecipe",
-    "training_recipe",
-]
+__all__ = ["DEFAULT_RECIPE", "RECIPES", "SCHEDULES", "TrainingRecipe", "training_recipe"]

@@ -56,7 +56,7 @@ from vtdata.splits import Splits, load_splits, make_splits, splits_from_dict, wr
 from vtdata.store import Dataset, file_sha256, load_dataset
 from vtdata.touch import TouchStats
 from vtmodels.agn import table_margin
-from vtmodels.recipes import WIDTH_FIELDS, TrainingRecipe
+from vtmodels.recipes import TrainingRecipe
 from vtmodels.registry import (
     AffordanceModel,
     ModelConfig,
@@ -99,13 +99,13 @@ def resolve_model(
     """(canonical name, config, freshly initialised model) for ``cfg``.
 
     The config is the registered one (at its tiny size with ``cfg.tiny``), then the recipe's
-    model fields (but not its widths for a tiny model), then ``cfg``'s own (modality,
+    model fields (but not those ``tiny()`` sets, for a tiny model), then ``cfg``'s own (modality,
     affordance, ``model_overrides``), which win. The name is the registry name of the config
     without the recipe's fields: ``agn`` with ``modality="ft+tactile"`` is ``agn-t`` under any
     recipe.
     """
-    cls, config = model_entry(cfg.model)
-    config = config.tiny() if cfg.tiny else config
+    cls, registered = model_entry(cfg.model)
+    config = registered.tiny() if cfg.tiny else registered
     overrides = dict(cfg.model_overrides)
     if cfg.modality is not None:
         overrides["modality"] = cfg.modality
@@ -118,8 +118,10 @@ def resolve_model(
         overrides["affordance"] = cfg.affordances[0]
     name = canonical_name(cfg.model, replace_config(config, overrides))
     recipe_fields = dict(cfg.training_recipe.model_overrides)
-    if cfg.tiny:  # a tiny model keeps its widths under any recipe
-        recipe_fields = {k: v for k, v in recipe_fields.items() if k not in WIDTH_FIELDS}
+    if cfg.tiny:  # a tiny model keeps the fields tiny() sets (its widths) under any recipe
+        recipe_fields = {
+            k: v for k, v in recipe_fields.items() if getattr(config, k) == getattr(registered, k)
+        }
     config = replace_config(config, {**recipe_fields, **overrides})
     generator = torch.Generator().manual_seed(cfg.seed if seed is None else seed)
     return name, config, cls(config, generator=generator)  # type: ignore[arg-type]
