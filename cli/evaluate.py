@@ -12,6 +12,7 @@ from rich.console import Console
 
 from vtdata.errors import VtError
 from vtmodels.budgets import BUDGETS
+from vtmodels.recipes import recipes_help
 
 from .leaderboard import print_leaderboard
 from .options import parse_ints, parse_names
@@ -98,8 +99,7 @@ def eval_command(
     recipe: str = typer.Option(
         None,
         "--recipe",
-        help="Training recipe: fast (batch norm, Adam 2e-3 after a warm-up), narrow (fast at half"
-        " the CNN widths) or paper (Adam 5e-4, no normalisation); default: the budget's.",
+        help=f"Training recipe: {recipes_help()}. Default: the budget's.",
     ),
     splits: Path = typer.Option(
         None, "--splits", help="Use this split file (default: RESULTS/splits.json, made if absent)."

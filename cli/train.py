@@ -25,7 +25,7 @@ from rich.progress import (
 )
 
 from vtmodels.catalogue import DESCRIPTIONS, MODALITIES
-from vtmodels.recipes import DEFAULT_RECIPE, RECIPES
+from vtmodels.recipes import DEFAULT_RECIPE, recipes_help
 
 
 def _make_command(name: str) -> Any:
@@ -77,9 +77,7 @@ def _make_command(name: str) -> Any:
         recipe: str = typer.Option(
             DEFAULT_RECIPE,
             "--recipe",
-            help=f"Training recipe: {', '.join(RECIPES)} (default {DEFAULT_RECIPE}; narrow: fast"
-            " at half the CNN widths; paper: the paper's Adam 5e-4, weight decay 2e-4, no"
-            " normalisation).",
+            help=f"Training recipe: {recipes_help()}. Default {DEFAULT_RECIPE}.",
         ),
         lr: float | None = typer.Option(
             None, "--lr", help="Adam learning rate (default: the recipe's; paper: 5e-4)."

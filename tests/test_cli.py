@@ -156,3 +156,14 @@ def test_the_help_catalogue_names_the_registry() -> None:
 
     assert list(MODALITIES) == list(MODELS) == list(DESCRIPTIONS)
     assert {name: config.modality for name, (_, config) in MODELS.items()} == MODALITIES
+
+
+def test_train_and_eval_help_name_every_recipe_from_the_recipe_table() -> None:
+    from vtmodels.recipes import RECIPES
+
+    for args in (("train", "agn-t"), ("eval",)):
+        code, out, _ = _start(*args, "--help")
+        text = " ".join(out.replace("│", " ").split())  # the help panel's wrapped lines as one
+        assert code == 0
+        for recipe in RECIPES.values():
+            assert recipe.brief and f"{recipe.name} ({recipe.brief})" in text, (args, recipe.name)

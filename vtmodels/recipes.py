@@ -32,6 +32,7 @@ class TrainingRecipe:
     warmup_steps: int = 0
     model_overrides: tuple[tuple[str, Any], ...] = ()  # (field, value) of the model config
     description: str = ""
+    brief: str = ""  # a few words for --help (:func:`recipes_help`); not part of to_dict
 
     def __post_init__(self) -> None:
         if self.schedule not in SCHEDULES:
@@ -48,6 +49,7 @@ class TrainingRecipe:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["model_overrides"] = {k: v for k, v in self.model_overrides}
+        del d["brief"]
         return d
 
 
@@ -106,6 +108,7 @@ _FAST = TrainingRecipe(
     description="batch normalisation after every convolution, Adam lr 2e-3 after a 50-step"
     " linear warm-up, weight decay 2e-4, and the plain table around the object supervised"
     " as failure (bench/learn.py)",
+    brief="batch norm, Adam 2e-3 after a warm-up, the plain table as failure",
 )
 RECIPES: dict[str, TrainingRecipe] = {
     "paper": TrainingRecipe(
@@ -114,6 +117,7 @@ RECIPES: dict[str, TrainingRecipe] = {
         weight_decay=2e-4,
         description="section III-A literally: Adam lr 5e-4, weight decay 2e-4, constant; no"
         " normalisation layers",
+        brief="the paper's Adam 5e-4, weight decay 2e-4, no normalisation",
     ),
     "fast": _FAST,
     "narrow": dataclasses.replace(
@@ -122,9 +126,15 @@ RECIPES: dict[str, TrainingRecipe] = {
         model_overrides=(*_FAST.model_overrides, ("conv_channels", (8, 16)), ("feature_dim", 32)),
         description="fast at half the widths (CNN channels 8, 16, 32; 32-d features): a step"
         " about 2.5x cheaper in fp32, about as good per step (bench/learn.py)",
+        brief="fast at half the CNN widths",
     ),
 }
 DEFAULT_RECIPE = "fast"
+
+
+def recipes_help() -> str:
+    """``name (brief); ...`` for every recipe, the list that ``--recipe`` help texts show."""
+    return "; ".join(f"{r.name} ({r.brief})" for r in RECIPES.values())
 
 
 def training_recipe(name: str) -> TrainingRecipe:
@@ -135,4 +145,11 @@ def training_recipe(name: str) -> TrainingRecipe:
         raise VtError(f"unknown recipe {name!r}; known recipes: {', '.join(RECIPES)}") from None
 
 
-__all__ = ["DEFAULT_RECIPE", "RECIPES", "SCHEDULES", "TrainingRecipe", "training_recipe"]
+__all__ = [
+    "DEFAULT_RECIPE",
+    "RECIPES",
+    "SCHEDULES",
+    "TrainingRecipe",
+    "recipes_help",
+    "training_recipe",
+]
