@@ -71,6 +71,8 @@ COMMANDS = (
             "Log a behaviour policy's transitions for the offline DQN."),
     Command("eval-policy", ("rl",), "Plan",
             "Success rates of the six frameworks after e explorations."),
+    Command("plan", ("rl",), "Plan",
+            "The whole Table IV run (DQNs and success rates) on a budget."),
 )
 # fmt: on
 _BY_NAME = {c.name: c for c in COMMANDS}

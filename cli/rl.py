@@ -4,11 +4,16 @@
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
+from typing import Any
 
 import typer
 from rich.console import Console
 from rich.table import Table
+
+from vtdata.errors import VtError
+from vtmodels.budgets import POLICY_BUDGETS
 
 from .options import parse_ints, parse_optional_names
 from .progress import progress_bar
@@ -21,6 +26,7 @@ def _threads(n: int) -> None:
         torch.set_num_threads(n)
 
 
+_PLAN_BUDGETS = "; ".join(f"{b.name}: {b.description}" for b in POLICY_BUDGETS.values())
 THREADS_HELP = (
     "Torch CPU threads (default 0: torch's choice). On a shared 2-core machine 1 is often faster."
 )
@@ -313,7 +319,7 @@ def eval_policy_cmd(
     T+RL / AGN+RL / AGN-T+RL: the DQN's move) after e explorations, on the same test
     configurations, poses and explorations for all; writes policy_results.json and
     policy_leaderboard.csv (metric success_rate) beside the paper's Table IV."""
-    from vtmodels.rl.policy_eval import REPORTED_TABLE_IV, PolicyEvalConfig, eval_policy
+    from vtmodels.rl.policy_eval import PolicyEvalConfig, eval_policy
 
     _threads(threads)
     cfg = PolicyEvalConfig(
@@ -336,6 +342,15 @@ def eval_policy_cmd(
             setting=setting,
             progress=progress,
         )
+    con = Console()
+    print_policy_table(results, con)
+    con.print(f"wrote {output}/policy_results.json, {output}/policy_leaderboard.csv")
+
+
+def print_policy_table(results: dict[str, Any], con: Console) -> None:
+    """The success rates of a policy results document beside the paper's Table IV."""
+    from vtmodels.rl.policy_eval import REPORTED_TABLE_IV
+
     paper = {(f, a, e): v for f, a, e, v in REPORTED_TABLE_IV}
     t = Table(
         title=f"success rate, % ({len(results['test_configs'])} test configurations x "
@@ -372,9 +387,55 @@ def eval_policy_cmd(
             "-" if w is None else f"{100 * w:.1f}",
             "-" if key not in paper else f"{paper[key]:.2f}",
         )
-    con = Console()
     con.print(t)
+
+
+def plan_cmd(
+    dataset: Path = typer.Argument(..., help="A vt simulate dataset (.h5) with pushes (sim-vtgp)."),
+    output: Path = typer.Option(..., "-o", "--output", help="Results folder to write."),
+    budget: str = typer.Option("cpu", "--budget", help=f"Named policy budget. {_PLAN_BUDGETS}."),
+    affordance_runs: Path | None = typer.Option(
+        None,
+        "--affordance-runs",
+        help="Trained baseline, agn and agn-t: a vt eval results folder (its runs/MODEL/SETTING/"
+        "foldF) or a folder with baseline/ agn/ agn-t/. Default: train them here for the one fold"
+        " (into OUTPUT/affordance/, scored as by vt eval).",
+    ),
+    splits: Path | None = typer.Option(
+        None,
+        "--splits",
+        help="Split file (default: the affordance runs' splits.json, or made with them).",
+    ),
+    fold: int = typer.Option(0, "--fold", help="Fold of the split (default 0)."),
+    setting: str = typer.Option("seen", "--setting", help="seen or unseen (default seen)."),
+    jobs: int = typer.Option(
+        2, "--jobs", help="Processes for the three states' transitions and DQNs (default 2)."
+    ),
+    seed: int = typer.Option(0, "--seed", help="Seed of poses, explorations and weights."),
+) -> None:
+    """The whole Table IV run under a named budget: the affordance models (given or trained),
+    transitions and an offline DQN for each of T+RL, AGN+RL and AGN-T+RL, then the six
+    frameworks' success rates at 1, 2 and 5 explorations for grasp and translational push (RL at
+    1 and 2), with 95 % Wilson intervals; prints its wall time."""
+    from vtmodels.rl.plan import PlanConfig, run_plan, with_budget
+
+    con = Console()
+    t0 = time.perf_counter()
+    if jobs < 1:
+        raise VtError(f"--jobs {jobs}: expected at least 1 process")
+    cfg = with_budget(PlanConfig(fold=fold, setting=setting, jobs=jobs, seed=seed), budget)
+    results = run_plan(
+        dataset,
+        output,
+        cfg,
+        affordance_runs=affordance_runs,
+        splits=splits,
+        say=con.print,
+        bar=progress_bar,
+    )
+    print_policy_table(results, con)
     con.print(f"wrote {output}/policy_results.json, {output}/policy_leaderboard.csv")
+    con.print(f"took {time.perf_counter() - t0:.0f} s with --jobs {jobs} (budget {budget})")
 
 
 def _pct(v: float | None) -> str:
@@ -386,3 +447,4 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     groups["train"].command("dqn")(train_dqn_cmd)
     app.command("transitions")(transitions_cmd)
     app.command("eval-policy")(eval_policy_cmd)
+    app.command("plan")(plan_cmd)

@@ -56,6 +56,54 @@ BUDGETS: dict[str, Budget] = {
 }
 CUSTOM_BUDGET = "custom"
 
+
+@dataclass(frozen=True)
+class PolicyBudget:
+    """A named budget of ``vt plan`` (the whole Table IV run, :mod:`vtmodels.rl.plan`): the
+    training budget of the affordance models when they are trained there (:data:`BUDGETS`),
+    ``transition_poses`` random poses per configuration logged for each DQN, the DQN's
+    ``dqn_updates`` (None: ``dqn_epochs`` passes over the transitions) at ``input_pool``, and at
+    least ``min_episodes`` attempts per (framework, affordance, explorations) cell."""
+
+    name: str
+    affordance_budget: str
+    transition_poses: int
+    dqn_updates: int | None
+    dqn_epochs: int
+    input_pool: int
+    min_episodes: int
+    description: str
+
+    def to_dict(self) -> dict[str, object]:
+        return dict(self.__dict__)
+
+
+POLICY_BUDGETS: dict[str, PolicyBudget] = {
+    "cpu": PolicyBudget(
+        "cpu",
+        affordance_budget="cpu",
+        transition_poses=40,
+        dqn_updates=3000,
+        dqn_epochs=20,
+        input_pool=2,
+        min_episodes=300,
+        description="the affordance models at the cpu budget, 40 logged poses per configuration,"
+        " 3000 DQN updates on 44x44 maps, 300 attempts per cell: under an hour on 2 cores",
+    ),
+    "paper": PolicyBudget(
+        "paper",
+        affordance_budget="paper",
+        transition_poses=100,
+        dqn_updates=None,
+        dqn_epochs=20,
+        input_pool=1,
+        min_episodes=300,
+        description="the affordance models at the paper budget (needs a GPU); the paper gives no"
+        " DQN budget, so vt train dqn's defaults (20 epochs on 88x88 maps) on 100 logged poses"
+        " per configuration, 300 attempts per cell",
+    ),
+}
+
 # vt quickstart: the full-size sim-vtgp, baseline and AGN-T, fold 0 of the seen setting, trained
 # side by side (two processes), the quick budget: a few minutes on 2 cores.
 QUICKSTART_PROFILE = "sim-vtgp"
@@ -68,6 +116,7 @@ QUICKSTART_JOBS = 2
 __all__ = [
     "BUDGETS",
     "CUSTOM_BUDGET",
+    "POLICY_BUDGETS",
     "QUICKSTART_FOLDS",
     "QUICKSTART_JOBS",
     "QUICKSTART_MODELS",
@@ -75,4 +124,5 @@ __all__ = [
     "QUICKSTART_SCALE",
     "QUICKSTART_SETTINGS",
     "Budget",
+    "PolicyBudget",
 ]

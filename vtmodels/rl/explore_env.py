@@ -420,6 +420,16 @@ class ModelAffordanceMap:
         model, meta = load_checkpoint(run_dir, device)
         return cls(model, meta, max_supports)
 
+    def training(self) -> dict[str, Any]:
+        """How the model was trained, from its checkpoint: the recipe's name, the optimiser
+        steps taken and the seed (provenance of every result made with its maps)."""
+        recipe = self.meta.get("recipe") or {}
+        return {
+            "recipe": recipe.get("name"),
+            "steps": self.meta.get("step"),
+            "seed": self.meta.get("seed"),
+        }
+
     def answers(self, affordance: str) -> bool:
         return self.affordances is None or affordance in self.affordances
 

@@ -251,6 +251,7 @@ def non_rl_framework(
         "run": str(run),
         "model": amap.name,
         "weights_sha256": amap.meta.get("weights_sha256"),
+        **amap.training(),
         "argmax_over": {"object pixels of": spec},
     }
     return Framework(name, attempt, affs, prov)
@@ -546,7 +547,7 @@ def write_policy_results(
 
 
 def eval_policy(
-    run_root: str | os.PathLike[str],
+    run_root: str | os.PathLike[str] | PolicyRuns,
     dataset: str | os.PathLike[str],
     out_dir: str | os.PathLike[str],
     cfg: PolicyEvalConfig = PolicyEvalConfig(),
@@ -555,9 +556,14 @@ def eval_policy(
     fold: int = 0,
     setting: str = "seen",
     progress: Callable[[int, int], None] | None = None,
+    run_info: Mapping[str, Any] | None = None,
+    started: float | None = None,
 ) -> dict[str, Any]:
-    """``vt eval-policy``: find the runs, take the fold's test configurations, evaluate every
-    framework, write the results and leaderboard rows; returns the results document."""
+    """``vt eval-policy``: find the runs (a folder, or :class:`PolicyRuns` as they are), take
+    the fold's test configurations, evaluate every framework, write the results and leaderboard
+    rows; returns the results document. ``run_info`` is added to its ``run`` record, beside
+    ``wall_s``: the seconds since ``started`` (a ``time.perf_counter()`` reading), by default
+    since this call began."""
     import torch
 
     from vtdata import __version__
@@ -566,7 +572,8 @@ def eval_policy(
     from vtmodels.rl.explore_env import simulator_of
     from vtmodels.rl.rollouts import held_out_configs
 
-    runs = PolicyRuns.from_folder(run_root)
+    t0 = time.perf_counter()
+    runs = run_root if isinstance(run_root, PolicyRuns) else PolicyRuns.from_folder(run_root)
     ds = load_dataset(dataset)
     sha = file_sha256(dataset)
     sim = simulator_of(ds)
@@ -600,6 +607,8 @@ def eval_policy(
         "torch_version": torch.__version__,
         "git_commit": git_commit(),
         "timestamp_utc": utc_now(),
+        **(run_info or {}),
+        "wall_s": time.perf_counter() - (t0 if started is None else started),
     }
     write_policy_results(results, out_dir)
     return results

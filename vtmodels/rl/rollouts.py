@@ -376,6 +376,7 @@ def log_transitions(
             "model": amap.name,
             "modality": amap.modality,
             "weights_sha256": amap.meta.get("weights_sha256"),
+            **amap.training(),
         },
         "location": spec,
         "dqn_run": None if dqn_run is None else str(Path(dqn_run).resolve()),
