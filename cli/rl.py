@@ -411,6 +411,11 @@ def plan_cmd(
     jobs: int = typer.Option(
         2, "--jobs", help="Processes for the three states' transitions and DQNs (default 2)."
     ),
+    location_model: Path | None = typer.Option(
+        None,
+        "--location-model",
+        help="A vt train location run; default: the simulator's own region map (oracle).",
+    ),
     seed: int = typer.Option(0, "--seed", help="Seed of poses, explorations and weights."),
 ) -> None:
     """The whole Table IV run under a named budget: the affordance models (given or trained),
@@ -423,7 +428,9 @@ def plan_cmd(
     t0 = time.perf_counter()
     if jobs < 1:
         raise VtError(f"--jobs {jobs}: expected at least 1 process")
-    cfg = with_budget(PlanConfig(fold=fold, setting=setting, jobs=jobs, seed=seed), budget)
+    loc = None if location_model is None else str(location_model)
+    cfg = PlanConfig(fold=fold, setting=setting, jobs=jobs, seed=seed, location_model=loc)
+    cfg = with_budget(cfg, budget)
     results = run_plan(
         dataset,
         output,

@@ -51,7 +51,8 @@ def _no_bar(label: str, unit: str) -> AbstractContextManager[None]:
 class PlanConfig:
     """What ``vt plan`` runs: the named ``budget`` (:data:`vtmodels.budgets.POLICY_BUDGETS`),
     the fold the affordance models belong to, processes, seed; ``tiny`` builds tiny affordance
-    models when they are trained here (smoke tests only)."""
+    models when they are trained here (smoke tests only); ``location_model``, the location map
+    of every framework (default: the simulator's own regions)."""
 
     budget: PolicyBudget = POLICY_BUDGETS["cpu"]
     fold: int = 0
@@ -63,6 +64,7 @@ class PlanConfig:
     jobs: int = 1
     seed: int = 0
     tiny: bool = False
+    location_model: str | None = None  # a vt train location run; None: the simulator's regions
 
 
 def find_affordance_runs(root: Path, setting: str, fold: int) -> dict[str, Path]:
@@ -137,6 +139,7 @@ def _state_chain(
             seed=cfg.seed,
         ),
         affordance_model=model_run,
+        location_model=cfg.location_model,
         splits=splits,
         fold=cfg.fold,
         setting=cfg.setting,
