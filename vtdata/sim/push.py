@@ -127,8 +127,12 @@ def _twist(
     omega = (cx * fy - cy * fx) / rho2
     kf = (kx * fx + ky * fy) / rho2
     vcx, vcy = fx + kx * kf, fy + ky * kf  # B f, the contact point's velocity
-    # scale so that the contact point keeps pace with the pusher along the normal
-    scale = (vx * nx + vy * ny) / (vcx * nx + vcy * ny)
+    # scale so that the contact point keeps pace with the pusher along the normal; where the
+    # unit force would not move the contact point into the face at all (n . B f <= 0, a sliding
+    # mode with a long lever arm and high friction) the push does not move the object
+    pace = vcx * nx + vcy * ny
+    moves = pace > 1e-9
+    scale = np.where(moves, (vx * nx + vy * ny) / np.where(moves, pace, 1.0), 0.0)
     return fx * scale, fy * scale, omega * scale, fx, fy, sticking
 
 
@@ -229,7 +233,7 @@ def simulate_push(
         wx, wy, om, fx, fy, stick = _twist(cx, cy, nx, ny, vx, vy, rho2, mu_jam)
         # the contact is lost when the pusher no longer moves into the face
         active = in_contact & (vx * nx + vy * ny > 1e-9)
-        wx, wy, om = wx * active, wy * active, om * active
+        wx, wy, om = (np.where(active, w, 0.0) for w in (wx, wy, om))
         # the pusher's slip along the face, relative to the object, per unit push
         slide = ((vx - wx + om * cy) * tx + (vy - wy - om * cx) * ty) * (active & ~stick)
         return c * wx - s * wy, s * wx + c * wy, om, slide, fx, fy, cx, cy, stick, active
