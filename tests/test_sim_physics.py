@@ -11,6 +11,7 @@ import pytest
 from vtdata.errors import VtError
 from vtdata.sim import Simulator
 from vtdata.sim import grasp as G
+from vtdata.sim import push as P
 from vtdata.sim.profiles import SIM_VTGP, SIM_YCBUSR, ConfigSpec
 from vtdata.sim.push import contact_twist
 from vtdata.sim.simulator import TrialNoise
@@ -67,6 +68,28 @@ def test_uniform_stick_pushed_through_its_com_translates_without_rotation():
     assert b.ft[0, 1] == pytest.approx(0.0, abs=1e-7)
     # the load acts 0.20 m below the sensor: T = r x F = (-L Fy, L Fx, 0)
     assert b.ft[0, 4] == pytest.approx(0.20 * -f, rel=1e-4)
+
+
+def test_a_unit_force_that_cannot_advance_the_contact_moves_nothing():
+    """Where the contact force's unit solution gives the contact point no speed into the face
+    (n . B f <= 0: a pusher leaving a jammed face, mu 1e6, with a long lever arm), the twist is
+    zero and finite, not the division by that speed (which was inf at 0, and became the NaN
+    readings of a rollout once multiplied by the lost contact)."""
+    one = lambda v: np.array([v], dtype=float)  # noqa: E731
+    cx, cy, rho2 = 0.01, 0.05, 1e-4
+    wx, wy, om, fx, fy, _ = P._twist(
+        one(cx), one(cy), one(0.0), one(1.0), one(1.0), one(-0.1), one(rho2), one(1e6)
+    )
+    kx, ky = -cy, cx
+    kf = (kx * fx + ky * fy) / rho2
+    pace = fy + ky * kf  # n . B f with n = (0, 1)
+    assert pace[0] < 0
+    assert (wx[0], wy[0], om[0]) == (0.0, 0.0, 0.0)
+    # A push into the face still moves the object, by the same formula as before.
+    wx, wy, om, *_ = P._twist(
+        one(cx), one(cy), one(0.0), one(1.0), one(1.0), one(0.1), one(rho2), one(1e6)
+    )
+    assert np.isfinite([wx[0], wy[0], om[0]]).all() and om[0] != 0.0
 
 
 @pytest.mark.parametrize("a_m", [0.03, 0.06])
