@@ -178,7 +178,7 @@ def run_curve(
         point = {
             "dataset": profile,
             "setting": setting,
-            "model": name,
+            "model": run_label(name, args.overrides),
             "recipe": recipe.name,
             "step": step,
             "cpu_s": cpu_s,
@@ -194,6 +194,15 @@ def run_curve(
         points.append(point)
         print(format_point(point), flush=True)
     return points
+
+
+def run_label(name: str, overrides: dict[str, Any]) -> str:
+    """The registry name a run's config matches, with the ``--set`` fields it was given: a run
+    of ``--models agn-t --set modality=none`` is ``agn-t[modality=none]``, not ``agn-t``."""
+    if not overrides:
+        return name
+    shown = (f"{k}={v if isinstance(v, str) else json.dumps(v)}" for k, v in overrides.items())
+    return f"{name}[{','.join(shown)}]"
 
 
 def format_point(p: dict[str, Any]) -> str:
