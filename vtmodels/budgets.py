@@ -88,7 +88,7 @@ POLICY_BUDGETS: dict[str, PolicyBudget] = {
         input_pool=2,
         min_episodes=300,
         description="the affordance models at the cpu budget, 40 logged poses per configuration,"
-        " 3000 DQN updates on 44x44 maps, 300 attempts per cell: under an hour on 2 cores",
+        " 3000 DQN updates on 44x44 maps, 300 attempts per cell",
     ),
     "paper": PolicyBudget(
         "paper",
