@@ -34,9 +34,10 @@ from typing import Any
 
 from vtdata.errors import VtError
 from vtmodels.budgets import POLICY_BUDGETS, PolicyBudget
+from vtmodels.rl.explore_env import STATES
 from vtmodels.rl.policy_eval import NON_RL, RL_STATE, RUN_FOLDERS
 
-STATES = ("t", "agn", "agn-t")
+FRAMEWORK = {state: framework for framework, state in RL_STATE.items()}  # t -> t+rl, ...
 STATE_MODEL = {"t": None, "agn": "agn", "agn-t": "agn-t"}  # the affordance model of each state
 Say = Callable[[str], None]
 # bar(label, unit): a context manager yielding a progress(done, total) callback or None
@@ -91,7 +92,7 @@ def train_affordance_models(
     """Step 1 when no runs are given: ``vt eval`` of the three models on the one fold, with the
     budget's training budget, into ``out``. Returns the runs and the split file."""
     from vtmodels.eval_config import EvalConfig
-    from vtmodels.evaluate import evaluate
+    from vtmodels.evaluate import SPLITS_FILE, evaluate
 
     ecfg = EvalConfig(
         models=NON_RL,
@@ -104,7 +105,7 @@ def train_affordance_models(
     )
     with bar("affordance models", "folds") as progress:
         evaluate(data, out, ecfg, splits_path=splits, progress=progress)
-    return find_affordance_runs(out, cfg.setting, cfg.fold), splits or out / "splits.json"
+    return find_affordance_runs(out, cfg.setting, cfg.fold), splits or out / SPLITS_FILE
 
 
 def _state_chain(
@@ -146,12 +147,8 @@ def _state_chain(
     )
     train = DQNTrainConfig(n_epochs=b.dqn_epochs, max_updates=b.dqn_updates, seed=cfg.seed)
     model_cfg = load_transitions(path).dqn_config(input_pool=b.input_pool)
-    run = train_dqn(path, Path(out) / "runs" / RUN_FOLDERS[_framework(state)], train, model_cfg)
+    run = train_dqn(path, Path(out) / "runs" / RUN_FOLDERS[FRAMEWORK[state]], train, model_cfg)
     return str(run), time.perf_counter() - t0
-
-
-def _framework(state: str) -> str:
-    return {v: k for k, v in RL_STATE.items()}[state]
 
 
 def run_plan(
@@ -166,6 +163,7 @@ def run_plan(
 ) -> dict[str, Any]:
     """``vt plan`` (see the module docstring); returns the policy results document, whose
     ``run.plan`` records the budget, the runs used and the seconds of every step."""
+    from vtmodels.evaluate import SPLITS_FILE
     from vtmodels.rl.policy_eval import PolicyEvalConfig, PolicyRuns, eval_policy
 
     t0 = time.perf_counter()
@@ -178,9 +176,7 @@ def run_plan(
         if not root.is_dir():
             raise VtError(f"{root}: no such folder of affordance runs")
         models = find_affordance_runs(root, cfg.setting, cfg.fold)
-        split_path = split_path or (
-            root / "splits.json" if (root / "splits.json").is_file() else None
-        )
+        split_path = split_path or (root / SPLITS_FILE if (root / SPLITS_FILE).is_file() else None)
     else:
         tell(f"training baseline, agn, agn-t ({cfg.budget.affordance_budget} budget)")
         models, split_path = train_affordance_models(data, out / "affordance", cfg, split_path, bar)
@@ -216,7 +212,7 @@ def run_plan(
                     finish(futures[fut], *fut.result())
     seconds["transitions_and_dqns"] = time.perf_counter() - t1
     tell("scoring the six frameworks")
-    runs = PolicyRuns({**models, **{_framework(s): dqn_runs[s] for s in STATES}})
+    runs = PolicyRuns({**models, **{FRAMEWORK[s]: dqn_runs[s] for s in STATES}})
     pcfg = PolicyEvalConfig(
         explorations=cfg.explorations,
         rl_explorations=cfg.rl_explorations,
@@ -240,7 +236,7 @@ def run_plan(
                     "budget": cfg.budget.to_dict(),
                     "jobs": cfg.jobs,
                     "affordance_runs": {k: str(v) for k, v in models.items()},
-                    "dqn_runs": {_framework(s): str(dqn_runs[s]) for s in STATES},
+                    "dqn_runs": {FRAMEWORK[s]: str(dqn_runs[s]) for s in STATES},
                     "seconds": seconds,
                 }
             },
