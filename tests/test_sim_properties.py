@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from vtdata.sim import grasp as G
@@ -100,6 +100,7 @@ def test_mass_is_conserved_and_the_com_lies_in_the_hull(case):
     st.floats(-0.08, 0.08),
     st.floats(-0.08, 0.08),
 )
+@example(0.0, 0.0, 0.03125, 0.03125, 0.0, 2.225073858507e-311)  # a subnormal offset: was NaN
 def test_rectangle_distance_integral_matches_quadrature(x0, y0, w, h, qx, qy):
     lo = np.array([x0, y0])
     hi = lo + np.array([w, h])

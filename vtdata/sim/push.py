@@ -43,8 +43,17 @@ def _corner_integral(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a1 = np.where(ok, a, 1.0)
     b1 = np.where(ok, b, 1.0)
     d = np.hypot(a1, b1)
-    value = (2.0 * a1 * b1 * d + a1**3 * np.log((b1 + d) / a1) + b1**3 * np.log((a1 + d) / b1)) / 6
+    logs = a1**3 * _log_ratio(b1 + d, a1) + b1**3 * _log_ratio(a1 + d, b1)
+    value = (2.0 * a1 * b1 * d + logs) / 6
     return np.where(ok, value, 0.0)
+
+
+def _log_ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """ln(num / den) for num, den > 0; where the quotient overflows (den subnormal, as a corner
+    a hair from the axis), ln(num) - ln(den), so that den^3 ln(num / den) is 0, not 0 * inf."""
+    with np.errstate(over="ignore"):
+        ratio = np.log(num / den)
+    return np.where(np.isfinite(ratio), ratio, np.log(num) - np.log(den))
 
 
 def _signed_corner(x: np.ndarray, y: np.ndarray) -> np.ndarray:
