@@ -85,7 +85,7 @@ def test_bad_checkpoints_raise_vt_errors(tmp_path: Path) -> None:
     _, folder = saved_tiny(tmp_path / "b")
     meta = json.loads((folder / "checkpoint.json").read_text())
     rewrite_meta(folder, config={**meta["config"], "feature_dim": 32})
-    with pytest.raises(VtError, match=r"tensor 'query_cnn.layers.6.weight' is torch.float32"):
+    with pytest.raises(VtError, match=r"tensor 'query_cnn.layers.5.weight' is torch.float32"):
         load_checkpoint(folder)
 
     _, folder = saved_tiny(tmp_path / "c")

@@ -187,7 +187,12 @@ def test_full_size_models_have_the_papers_shapes() -> None:
     assert isinstance(tiled, torch.nn.Linear) and tiled.weight.shape == (64, 64 * 11 * 11)
     assert model.touch_mlp is not None and model.touch_mlp[0].in_features == 54
     assert model.affordance_mlp[0].in_features == len(AFFORDANCES)
-    convt = [m for m in model.usb.modules() if isinstance(m, torch.nn.ConvTranspose2d)]
+    query = model.query_cnn(torch.zeros(1, 3, 88, 88))  # the dense pathway: 64 x 44 x 44
+    assert query.shape == (1, 64, 44, 44)
+    assert not [m for m in model.modules() if isinstance(m, torch.nn.ConvTranspose2d)]
+    spatial = build_model("agn-t-spatial")
+    assert spatial.query_cnn(torch.zeros(1, 3, 88, 88)).shape == (1, 64, 11, 11)
+    convt = [m for m in spatial.usb.modules() if isinstance(m, torch.nn.ConvTranspose2d)]
     assert [(c.kernel_size, c.stride, c.padding, c.output_padding) for c in convt] == [
         ((6, 6), (2, 2), (2, 2), (0, 0))
     ] * 3
@@ -244,7 +249,7 @@ def test_config_round_trips_through_json_values(name: str) -> None:
 
 
 def test_cnn_pools_before_relu_exactly_like_relu_before_pool() -> None:
-    cnn = build_tiny("agn").query_cnn
+    cnn = build_tiny("agn").support_cnn  # the paper's CNN (the query's is dense)
     convs = [m for m in cnn.modules() if isinstance(m, torch.nn.Conv2d)]
     x = torch.from_numpy(np.random.default_rng(0).uniform(0, 1, (4, 3, 88, 88)).astype(np.float32))
     weights = torch.linspace(-1, 1, 4 * 16 * 11 * 11).reshape(4, 16, 11, 11)
@@ -266,13 +271,31 @@ def test_cnn_pools_before_relu_exactly_like_relu_before_pool() -> None:
 @pytest.mark.parametrize("name", ["baseline", "agn", "agn-t"])
 def test_tiled_maps_repeat_with_the_upsampling_stride_and_spatial_maps_do_not(name: str) -> None:
     """With a tiled query every USB input cell is the same vector, so away from the borders the
-    map repeats every 8 px exactly; the spatial query map breaks that on any input."""
-    for model_name, periodic in ((name, False), (f"{name}-tiled", True)):
+    map repeats every 8 px exactly; the dense and spatial query maps break that on any input."""
+    variants = ((name, False), (f"{name}-spatial", False), (f"{name}-tiled", True))
+    for model_name, periodic in variants:
         model = build_tiny(model_name)
         with torch.no_grad():
             m = model(make_batch(b=2, seed=5, touch_dim=model.config.touch_dim))["logit"][:, 0]
         inner, shifted = m[:, 24:56, 24:56], m[:, 32:64, 32:64]
         assert torch.equal(inner, shifted) is periodic, model_name
+
+
+def test_dense_query_features_shift_with_the_image_in_2_px_steps() -> None:
+    """Shifting the image by 2 px shifts the dense query CNN's features by one 44-grid cell,
+    exactly, away from the borders (a large image, so that an interior exists beyond the
+    receptive field); the paper's CNN, with 8 px cells, has no such shift for 2 px."""
+    rng = np.random.default_rng(7)
+    x = torch.from_numpy(rng.uniform(0, 1, (1, 3, 256, 256)).astype(np.float32))
+    shifted = torch.roll(x, (2, 2), (2, 3))
+    with torch.no_grad():
+        dense = build_tiny("agn-t").query_cnn
+        a, b = dense(x)[..., 40:88, 40:88], dense(shifted)[..., 41:89, 41:89]
+        assert torch.allclose(a, b, atol=1e-5, rtol=0)
+        paper = build_tiny("agn-t-spatial").query_cnn
+        c, d = paper(x)[..., 10:22, 10:22], paper(shifted)[..., 10:22, 10:22]
+        assert not torch.allclose(c, d, atol=1e-2, rtol=0)
+        assert (a.abs().max() > 0.1) and (c.abs().max() > 0.1)  # not an all-zero comparison
 
 
 def test_affordance_heads_read_the_queried_affordances_map() -> None:
@@ -313,7 +336,7 @@ def test_attention_auroc_is_reported_in_eval_mode_only() -> None:
     assert eval_metrics["attention_auroc"] == pixel_auroc(out["attention"], batch["support_mask"])
 
 
-@pytest.mark.parametrize("name", ["baseline", "agn-t"])
+@pytest.mark.parametrize("name", ["baseline-spatial", "agn-t-spatial"])
 @pytest.mark.parametrize("context", [0, 3])
 def test_context_convolutions_let_the_far_corner_of_the_query_reach_the_map(
     name: str, context: int

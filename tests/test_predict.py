@@ -31,11 +31,13 @@ SCALE = 3
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A tiny AGN-T trained for two steps on the conftest dataset (every affordance)."""
+    """A tiny AGN-T trained for 30 steps on the conftest dataset (every affordance): enough for
+    its batch norm's running statistics to leave their initial values, so that the map in eval
+    mode has structure."""
     ds = make_dataset()
     splits = splits_from_dict(make_splits(ds, n_folds=2, seed=0))
     cfg = TrainConfig(
-        model="agn-t", tiny=True, k=K, epochs=1, max_steps=2, batch_size=4, eval_every=0
+        model="agn-t", tiny=True, k=K, epochs=5, max_steps=30, batch_size=4, eval_every=0
     )
     return train(ds, splits, cfg, tmp_path_factory.mktemp("run") / "run")
 
@@ -49,7 +51,9 @@ def make_explorations(folder: Path, seed: int = 0) -> dict[str, Any]:
     EXP.json document (relative image paths), also written as folder/exp.json."""
     rng = np.random.default_rng(seed)
     folder.mkdir(parents=True, exist_ok=True)
-    write_png(folder / "query.png", rng.integers(0, 256, (120, 160, 3), dtype=np.uint8))
+    query = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    query[30:90, 50:110] = (200, 40, 40)  # an object on the noisy table, so the map has structure
+    write_png(folder / "query.png", query)
     entries = []
     for i, (h, w) in enumerate([(88, 88), (200, 300), (64, 48)]):
         (folder / "views").mkdir(exist_ok=True)

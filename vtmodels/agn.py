@@ -7,17 +7,23 @@ its touch vector. Output: an affordance map ``M``, the probability of success at
 
 Blocks, as the paper names them (shapes for the default config, ``B`` episodes, ``K`` supports)::
 
-    CQB  query image (B,3,88,88) --CNN--> (B,64,11,11) --fc as 1x1 conv--> (B,64,11,11) ┐
-         affordance one-hot (B,4) --MLP--> (B,64), tiled --> (B,64,11,11) ─────────────┴ concat,
-         merge (1x1 conv) --> (B,64,11,11)
+    CQB  query image (B,3,88,88) --dense CNN--> (B,64,44,44) --fc as 1x1 conv--> (B,64,44,44) ┐
+         affordance one-hot (B,4) --MLP--> (B,64), tiled --> (B,64,44,44) ────────────────┴ concat,
+         merge (1x1 conv) --> (B,64,44,44)
     PEB  support images (B·K,3,88,88) --CNN--> (B·K,64,11,11) --channel attention--> (B·K,64,11,11)
          --fc--> (B·K,64) ┐   (attention map (B·K,88,88) is trained against the exploration mask)
          touch (B·K,D) --MLP--> (B·K,64) ┴ concat, merge --> (B,K,64)
          mean over positive supports --> (B,64), over negative supports --> (B,64), each tiled
+    USB  concat (B,192,44,44) --reduce--> (B,64,44,44) --1x1 conv /2--> (B,32,44,44)
+         --1x1 conv--> (B,4,44,44) --bilinear--> (B,4,88,88), one map per affordance
+         --the queried one's--> (B,1,88,88) --sigmoid--> M
+
+With ``query_pathway="spatial"`` the query CNN is the paper's (B,64,11,11), the fusion runs on
+11 x 11 and the USB is the paper's up-sampling stack::
+
     USB  concat (B,192,11,11) --reduce--> (B,64,11,11)
          --[ConvT x2, conv3x3 /2]--> (B,32,22,22) --[ConvT x2, conv3x3 /2]--> (B,16,44,44)
-         --[ConvT x2, conv1x1]--> (B,4,88,88), one map per affordance --the queried one's-->
-         (B,1,88,88) --sigmoid--> M
+         --[ConvT x2, conv1x1]--> (B,4,88,88)
 
 Loss (paper eq. 1, written as a quantity to minimise)::
 
@@ -32,20 +38,46 @@ loss" means.
 Choices where the paper is silent or ambiguous (each alternative that is cheap is a registry
 entry in :mod:`vtmodels.registry`):
 
-* **The query pathway is spatial.** Read literally, the CQB's fc turns the query's 64 x 11 x 11
+* **The query pathway is dense.** Read literally, the CQB's fc turns the query's 64 x 11 x 11
   map into one vector that is then "repeated 11 x 11 times", and the PEB's two vectors are tiled
   too: every cell of the USB's input is then the same vector, the USB is translation-equivariant,
   so away from the borders the map repeats with the ConvTranspose stride (8 px) and cannot put
   its maximum where the object is. The paper calls its network "akin to a semantic segmentation
   network" (FCN, Mask R-CNN), and those predict each pixel from spatial features; FCN (Long et
-  al. 2015) reads a fully connected layer as a convolution. Our default applies the CQB's fc as
-  a 1x1 convolution (the same 64 -> 64 weights at every cell, ``query_pathway="spatial"``), tiles
-  the affordance vector over the grid and merges the two with a 1x1 convolution (the "merge"
-  applied per cell); only the query is spatial, the support vectors stay tiled as the paper
-  says. The literal reading is ``query_pathway="tiled"`` (fc over the flattened map, then tiled;
-  registry entries ``agn-tiled``, ``agn-t-tiled``, ``baseline-tiled``), so the difference is
-  measured (``tests/test_localisation.py`` fits a synthetic localisation task with one and not
-  with the other).
+  al. 2015) reads a fully connected layer as a convolution. Two readings keep the query spatial
+  (the support vectors stay tiled as the paper says; the fc is a 1x1 convolution, the same
+  64 -> 64 weights at every cell, and the affordance vector is tiled and merged per cell):
+
+  - ``query_pathway="spatial"``: the paper's CNN (64 x 11 x 11) and the USB. A pixel's map value
+    can then depend on where it lies within its 8 px cell: one rule has 64 phases to be learnt
+    in. Grasps learn this way; the pushes, whose outcome turns on which side of the push line
+    (through a point of the outline) the mass lies, stay near chance at the CPU budget (registry
+    entries ``agn-spatial``, ``agn-t-spatial``, ``baseline-spatial``).
+  - ``query_pathway="dense"`` (default): as in DeepLab's dilated networks, the query CNN pools
+    once (88 -> 44) and then widens its view with dilated convolutions instead of pooling
+    (:class:`DenseCNN`, about 40 px to each side), the fusion runs on the 44 x 44 grid and a 1x1
+    head's logits are bilinearly upsampled to 88 x 88 (:class:`DenseHead`). The map shifts with
+    the image in 2 px steps. The support CNN stays the paper's.
+
+  Measured on sim-vtgp (AGN-T, seen, fold 0, narrow recipe, fp32, one thread, ``bench/learn.py
+  --models agn-t --set query_pathway=...``), test AUROC grasp / translate / cw / ccw:
+
+  ======================  ============================  ============================
+  pathway, seed           400 steps                     800 steps
+  ======================  ============================  ============================
+  spatial, 0              0.803 / 0.651 / 0.547 / 0.476  0.831 / 0.625 / 0.546 / 0.493
+  dense, 0                0.845 / 0.655 / 0.793 / 0.725  0.902 / 0.799 / 0.861 / 0.857
+  dense, 1                0.881 / 0.542 / 0.786 / 0.773  0.888 / 0.779 / 0.861 / 0.827
+  ======================  ============================  ============================
+
+  (the ``centroid`` rule scores 0.706 / 0.860 / 0.864 / 0.897 on these episodes). A dense step
+  costs about 1.4 times a spatial one. FCN-style skips from the query CNN's 22 x 22 and 44 x 44
+  maps into the USB did not help the spatial pathway (0.772 / 0.638 / 0.459 / 0.487 and 0.799 /
+  0.576 / 0.499 / 0.511 after 800 steps, seeds 0 and 1), and were not kept. The literal reading
+  is ``query_pathway="tiled"`` (fc over the flattened map, then tiled; registry entries
+  ``agn-tiled``, ``agn-t-tiled``, ``baseline-tiled``), so the difference is measured
+  (``tests/test_localisation.py`` fits a synthetic localisation task with the default and not
+  with the tiled reading).
 * **Hidden CNN widths.** Only the CNN's output (64 x 11 x 11) is given. We use 16 and 32 channels
   for the first two 5x5 convolutions, doubling up to the stated 64, each followed by ReLU and 2x2
   max pooling (88 -> 44 -> 22 -> 11). The query and support CNNs have the same configuration and
@@ -147,7 +179,7 @@ from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 from vtdata.touch import MODALITIES, TOUCH_DIM
 
 FEATURE_GRID = IMAGE_SIZE // 8  # 88 -> 44 -> 22 -> 11 after three 2x2 max poolings
-QUERY_PATHWAYS = ("spatial", "tiled")
+QUERY_PATHWAYS = ("spatial", "tiled", "dense")
 NORMS = ("none", "batch")
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
 UPSAMPLE_KERNELS = (5, 6)  # kernel + output_padding = 6 doubles the size at stride 2, padding 2
@@ -163,7 +195,7 @@ class AGNConfig:
 
     modality: str = "ft"  # touch input of the supports: none | ft | tactile | ft+tactile
     n_affordances: int = len(AFFORDANCES)  # length of the affordance one-hot
-    query_pathway: str = "spatial"  # CQB fc: spatial (1x1 conv per cell) | tiled (paper, literal)
+    query_pathway: str = "dense"  # query map: dense (44 x 44) | spatial (11 x 11) | tiled (literal)
     norm: str = "none"  # after each convolution: none (paper) | batch (BatchNorm2d)
     conv_channels: tuple[int, int] = (16, 32)  # first two 5x5 convs; the third has feature_dim
     feature_dim: int = 64  # the paper's 64: CNN output channels and every feature vector
@@ -173,7 +205,7 @@ class AGNConfig:
     attention_weight: float = 1.0  # lambda in the loss
     table_weight: float = 0.0  # weight of the plain-table term of the loss; 0 is eq. 1 exactly
     affordance_heads: bool = True  # one output map per affordance, the queried one's is read
-    context: int = 0  # residual dilated 3x3 convs on the fused 11 x 11 map before the USB
+    context: int = 0  # residual dilated 3x3 convs on the fused map before the USB
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
@@ -238,6 +270,44 @@ class ImageCNN(nn.Module):
         return self.layers(image)
 
 
+class DenseCNN(nn.Module):
+    """The query CNN with one pooling: a 5x5 convolution and 2x2 max pooling (88 -> 44), then
+    four convolutions at 44 x 44 with dilations 1, 2, 4, 8 (5x5, 5x5, 3x3, 3x3), so a pixel's
+    features see about 40 px to each side and shift with the image in steps of 2 px.
+    (N, 3, 88, 88) -> (N, feature_dim, 44, 44)."""
+
+    def __init__(
+        self, conv_channels: tuple[int, int], feature_dim: int, norm: str = "none"
+    ) -> None:
+        super().__init__()
+        c1, c2 = conv_channels
+        d = feature_dim
+        layers: list[nn.Module] = [nn.Conv2d(3, c1, 5, padding=2), nn.MaxPool2d(2)]
+        layers += [*normalisation(norm, c1), nn.ReLU()]
+        for c_in, c_out, k, dil in ((c1, c2, 5, 1), (c2, d, 5, 2), (d, d, 3, 4), (d, d, 3, 8)):
+            layers += [nn.Conv2d(c_in, c_out, k, padding=dil * (k // 2), dilation=dil)]
+            layers += [*normalisation(norm, c_out), nn.ReLU()]
+        self.layers = nn.Sequential(*layers)
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return self.layers(image)
+
+
+class DenseHead(nn.Module):
+    """44 x 44 features -> relu(conv1x1) to half the channels -> conv1x1 -> bilinear, 88 x 88."""
+
+    def __init__(self, channels: int, norm: str, maps: int) -> None:
+        super().__init__()
+        self.layers = nn.Sequential(
+            *dense_per_cell(channels, channels // 2, norm), nn.Conv2d(channels // 2, maps, 1)
+        )
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        logits = self.layers(features)
+        size = (IMAGE_SIZE, IMAGE_SIZE)
+        return F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
+
+
 def dense(n_in: int, n_out: int) -> nn.Sequential:
     """One hidden layer: ``relu(W x + b)``."""
     return nn.Sequential(nn.Linear(n_in, n_out), nn.ReLU())
@@ -262,7 +332,8 @@ def check_context(n: int) -> None:
 
 
 class ContextBlock(nn.Module):
-    """``n`` residual 3x3 convolutions on the 11 x 11 fused map, dilations 1, 2, 4, ...:
+    """``n`` residual 3x3 convolutions on the fused map (11 x 11, or 44 x 44 with the dense
+    pathway, where they reach less far), dilations 1, 2, 4, ...:
     ``x <- relu(x + BN(conv(x)))`` (no BN with ``norm="none"``), channels and size kept.
 
     Each widens the receptive field by ``dilation`` cells (8 px) on every side. A query pixel in
@@ -485,8 +556,9 @@ class AGN(nn.Module):
         cells = d * FEATURE_GRID * FEATURE_GRID
         # Current Query Block
         norm = config.norm
-        self.query_cnn = ImageCNN(config.conv_channels, d, norm)
-        self.query_fc = query_fc(config.query_pathway, d)
+        dense_query = config.query_pathway == "dense"
+        self.query_cnn = (DenseCNN if dense_query else ImageCNN)(config.conv_channels, d, norm)
+        self.query_fc = query_fc("spatial" if dense_query else config.query_pathway, d)
         self.affordance_mlp = dense(config.n_affordances, d)
         self.query_merge = dense_per_cell(2 * d, d, norm)
         # Previous Explorations Block
@@ -501,7 +573,11 @@ class AGN(nn.Module):
         )
         self.context = ContextBlock(d, config.context, norm)
         maps = config.n_affordances if config.affordance_heads else 1
-        self.usb = UpSamplingBlock(d, config.upsample_kernel, norm, maps)
+        self.usb: nn.Module = (
+            DenseHead(d, norm, maps)
+            if dense_query
+            else UpSamplingBlock(d, config.upsample_kernel, norm, maps)
+        )
         init_parameters(self, generator or torch.Generator().manual_seed(0))
 
     @property
@@ -517,7 +593,8 @@ class AGN(nn.Module):
 
         # CQB: query image and affordance type -> a map (spatial, or one vector tiled).
         query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, 11, 11)
-        affordance = tile(self.affordance_mlp(batch["affordance"]))  # (B, 64, 11, 11)
+        grid = query.shape[-1]
+        affordance = tile(self.affordance_mlp(batch["affordance"]), grid)  # (B, 64, 11, 11)
         query = self.query_merge(torch.cat([query, affordance], 1))  # (B, 64, 11, 11)
 
         # PEB: each support through CNN, attention, fc; fused with its touch vector.
@@ -531,7 +608,7 @@ class AGN(nn.Module):
         positive, negative = group_means(supports, batch["support_label"])  # 2 x (B, 64)
 
         # USB: the query map and the two tiled support vectors -> 64 channels -> 1 x 88 x 88.
-        fused = torch.cat([query, tile(positive), tile(negative)], 1)  # (B, 192, 11, 11)
+        fused = torch.cat([query, tile(positive, grid), tile(negative, grid)], 1)  # (B, 192, g, g)
         if self.reduce is not None:
             fused = self.reduce(fused)  # (B, 64, 11, 11)
         else:

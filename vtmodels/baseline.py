@@ -8,11 +8,11 @@ its attention loss. We therefore reconstruct the baseline as the AGN of :mod:`vt
 those two parts removed, and nothing else changed (same CNNs, fc layers, touch MLP, group means,
 channel reduction and USB), so that a difference in score is the difference the paper studies:
 
-    query image (B,3,88,88) --CNN--> (B,64,11,11) --fc as 1x1 conv--> (B,64,11,11)
+    query image (B,3,88,88) --dense CNN--> (B,64,44,44) --fc as 1x1 conv--> (B,64,44,44)
     support images (B·K,3,88,88) --CNN--> (B·K,64,11,11) --fc--> (B·K,64) ┐
     F/T (B·K,6) --MLP--> (B·K,64) ───────────────────────────────────────┴ merge --> (B,K,64)
     positive mean, negative mean --> 2 x (B,64), tiled
-    concat (B,192,11,11) --conv1x1--> (B,64,11,11) --USB--> (B,1,88,88) --sigmoid--> M
+    concat (B,192,44,44) --conv1x1--> (B,64,44,44) --USB--> (B,1,88,88) --sigmoid--> M
 
     L = BCE(M(p_q), t)   (+ the plain-table term of vtmodels.agn where a recipe sets it)
 
@@ -20,8 +20,9 @@ Without the affordance input the network answers one affordance: it is trained a
 episodes of ``config.affordance`` only ("one affordance at a time"). Vision + F/T is the
 published setting (``modality="ft"``); the layer widths are those of :class:`AGNConfig`, as
 Veres et al.'s exact widths are not restated in the AGN paper. The query pathway is the AGN's:
-spatial by default (the fc applied per cell, see :mod:`vtmodels.agn`), the literal tiled vector
-as ``query_pathway="tiled"`` (registry entry ``baseline-tiled``).
+dense by default (see :mod:`vtmodels.agn`), the paper's 11x11 map and up-sampling block as
+``query_pathway="spatial"`` (``baseline-spatial``), the literal tiled vector as
+``query_pathway="tiled"`` (``baseline-tiled``).
 """
 
 from __future__ import annotations
@@ -39,6 +40,8 @@ from vtmodels.agn import (
     UPSAMPLE_KERNELS,
     Batch,
     ContextBlock,
+    DenseCNN,
+    DenseHead,
     ImageCNN,
     UpSamplingBlock,
     add_table_term,
@@ -61,7 +64,7 @@ class BaselineConfig:
 
     affordance: str = "grasp"  # the one affordance this model is trained and scored on
     modality: str = "ft"  # Veres et al.: vision + wrist F/T
-    query_pathway: str = "spatial"  # as AGNConfig.query_pathway: spatial | tiled
+    query_pathway: str = "dense"  # as AGNConfig.query_pathway: dense | spatial | tiled
     norm: str = "none"  # as AGNConfig.norm: none | batch
     conv_channels: tuple[int, int] = (16, 32)
     feature_dim: int = 64
@@ -99,15 +102,21 @@ class Baseline(nn.Module):
         self.config = config
         d = config.feature_dim
         cells = d * FEATURE_GRID * FEATURE_GRID
-        self.query_cnn = ImageCNN(config.conv_channels, d, config.norm)
-        self.query_fc = query_fc(config.query_pathway, d)
+        dense_query = config.query_pathway == "dense"
+        cnn = DenseCNN if dense_query else ImageCNN
+        self.query_cnn = cnn(config.conv_channels, d, config.norm)
+        self.query_fc = query_fc("spatial" if dense_query else config.query_pathway, d)
         self.support_cnn = ImageCNN(config.conv_channels, d, config.norm)
         self.support_fc = nn.Linear(cells, d)
         self.touch_mlp = dense(config.touch_dim, d) if config.touch_dim else None
         self.support_merge = dense(2 * d if self.touch_mlp else d, d)
         self.reduce = dense_per_cell(3 * d, d, config.norm)
         self.context = ContextBlock(d, config.context, config.norm)
-        self.usb = UpSamplingBlock(d, config.upsample_kernel, config.norm)
+        self.usb: nn.Module = (
+            DenseHead(d, config.norm, 1)
+            if dense_query
+            else UpSamplingBlock(d, config.upsample_kernel, config.norm)
+        )
         init_parameters(self, generator or torch.Generator().manual_seed(0))
 
     @property
@@ -126,7 +135,8 @@ class Baseline(nn.Module):
             vision = torch.cat([vision, touch], 1)  # (B·K, 128)
         supports = self.support_merge(vision).reshape(b, k, -1)  # (B, K, 64)
         positive, negative = group_means(supports, batch["support_label"])  # 2 x (B, 64)
-        fused = torch.cat([query, tile(positive), tile(negative)], 1)  # (B, 192, 11, 11)
+        grid = query.shape[-1]
+        fused = torch.cat([query, tile(positive, grid), tile(negative, grid)], 1)  # (B, 192, g, g)
         logit = self.usb(self.context(self.reduce(fused))).float()  # (B, 1, 88, 88)
         return {"map": torch.sigmoid(logit), "logit": logit}
 

@@ -17,6 +17,9 @@ MODALITIES: dict[str, str] = {
     "agn-t-k5": "ft+tactile",
     "agn-t-interp": "ft+tactile",
     "agn-t-onemap": "ft+tactile",
+    "baseline-spatial": "ft",
+    "agn-spatial": "ft",
+    "agn-t-spatial": "ft+tactile",
     "baseline-tiled": "ft",
     "agn-tiled": "ft",
     "agn-t-tiled": "ft+tactile",
@@ -24,15 +27,17 @@ MODALITIES: dict[str, str] = {
 
 DESCRIPTIONS: dict[str, str] = {
     "baseline": "Veres et al. 2020 (reconstruction): vision + F/T, one affordance, no attention;"
-    " spatial query map",
-    "agn": "AGN, paper III-A: vision + F/T, affordance type input, attention loss; spatial query"
-    " map",
-    "agn-t": "AGN-T, paper III-A: vision + F/T + 48-d tactile; spatial query map",
+    " dense query map",
+    "agn": "AGN, paper III-A: vision + F/T, affordance type input, attention loss; dense query map",
+    "agn-t": "AGN-T, paper III-A: vision + F/T + 48-d tactile; dense query map",
     "agn-tactile": "AGN with vision + 48-d tactile only (ablation)",
     "agn-vision": "AGN with vision only, no touch input (ablation)",
-    "agn-t-k5": "AGN-T with ConvTranspose kernel 5 + output_padding 1 instead of kernel 6",
+    "agn-t-k5": "AGN-T-spatial with ConvTranspose kernel 5 + output_padding 1 instead of kernel 6",
     "agn-t-interp": "AGN-T with the paper's literal 192 -> 64 linear interpolation along channels",
     "agn-t-onemap": "AGN-T with one map for every affordance (ablation of the per-affordance maps)",
+    "baseline-spatial": "baseline with the 11x11 query map and the up-sampling block (ablation)",
+    "agn-spatial": "AGN with the 11x11 query map and the up-sampling block (ablation)",
+    "agn-t-spatial": "AGN-T with the 11x11 query map and the up-sampling block (ablation)",
     "baseline-tiled": "baseline with the literal query pathway: one query vector tiled (ablation)",
     "agn-tiled": "AGN with the literal query pathway: one query vector tiled over 11x11 (ablation)",
     "agn-t-tiled": "AGN-T with the literal query pathway: one query vector tiled (ablation)",

@@ -25,9 +25,15 @@ MODELS: dict[str, tuple[type[AffordanceModel], ModelConfig]] = {
     "agn-t": (AGN, AGNConfig(modality="ft+tactile")),
     "agn-tactile": (AGN, AGNConfig(modality="tactile")),
     "agn-vision": (AGN, AGNConfig(modality="none")),
-    "agn-t-k5": (AGN, AGNConfig(modality="ft+tactile", upsample_kernel=5)),
+    "agn-t-k5": (
+        AGN,
+        AGNConfig(modality="ft+tactile", query_pathway="spatial", upsample_kernel=5),
+    ),
     "agn-t-interp": (AGN, AGNConfig(modality="ft+tactile", channel_reduction="interpolate")),
     "agn-t-onemap": (AGN, AGNConfig(modality="ft+tactile", affordance_heads=False)),
+    "baseline-spatial": (Baseline, BaselineConfig(query_pathway="spatial")),
+    "agn-spatial": (AGN, AGNConfig(modality="ft", query_pathway="spatial")),
+    "agn-t-spatial": (AGN, AGNConfig(modality="ft+tactile", query_pathway="spatial")),
     "baseline-tiled": (Baseline, BaselineConfig(query_pathway="tiled")),
     "agn-tiled": (AGN, AGNConfig(modality="ft", query_pathway="tiled", affordance_heads=False)),
     "agn-t-tiled": (

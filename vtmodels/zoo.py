@@ -141,6 +141,24 @@ NOTES: dict[str, RecipeNotes] = {
         PAPER,
         _TRAIN_AGN.format(name="agn-t-onemap"),
     ),
+    "baseline-spatial": RecipeNotes(
+        "",
+        "III-A (11x11 query map and up-sampling block, ablation)",
+        VERES_2020 + ", as reconstructed in vtmodels.baseline",
+        _TRAIN_AGN.format(name="baseline-spatial") + " --affordance grasp",
+    ),
+    "agn-spatial": RecipeNotes(
+        "",
+        "III-A (11x11 query map and up-sampling block, ablation)",
+        PAPER,
+        _TRAIN_AGN.format(name="agn-spatial"),
+    ),
+    "agn-t-spatial": RecipeNotes(
+        "",
+        "III-A (11x11 query map and up-sampling block, ablation)",
+        PAPER,
+        _TRAIN_AGN.format(name="agn-t-spatial"),
+    ),
     "baseline-tiled": RecipeNotes(
         "",
         "III-A (literal query pathway, ablation)",
