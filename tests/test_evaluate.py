@@ -108,16 +108,16 @@ def test_budgets_resolve_and_are_recorded() -> None:
     assert one.fold_ids == (0,) and EvalConfig().fold_ids == (0, 1, 2, 3, 4)
     with pytest.raises(VtError, match=r"expected indices in 0\.\.4"):
         EvalConfig(only_folds=(5,))
-    # the cpu budget: 600 steps in all with the narrow recipe; the paper budget: the paper's
+    # the cpu budget: 400 steps in all with the narrow recipe; the paper budget: the paper's
     cpu = EvalConfig(budget="cpu").resolved()
-    assert (cpu.budget, cpu.max_steps, cpu.recipe) == ("cpu", 600, "narrow")
+    assert (cpu.budget, cpu.max_steps, cpu.recipe) == ("cpu", 400, "narrow")
     assert EvalConfig(budget="paper").resolved().recipe == "paper"
     longer = EvalConfig(budget="cpu", max_steps=1500).resolved()
     assert (longer.budget, longer.max_steps, longer.epochs) == ("custom", 1500, 1000)
     other = EvalConfig(budget="cpu", recipe="paper").resolved()
     assert (other.budget, other.recipe) == ("custom", "paper")
     train = _train_config(cpu, "agn", "seen", 0)
-    assert (train.max_steps, train.recipe) == (600, "narrow")
+    assert (train.max_steps, train.recipe) == (400, "narrow")
     assert EvalConfig(ks=(4, 5)).train_k == 5
 
 

@@ -31,17 +31,17 @@ BUDGETS: dict[str, Budget] = {
         max_steps_per_epoch=None,
         max_steps=300,
         description="the quickstart's: 300 optimiser steps per fold with the narrow recipe (about"
-        " 2.5 CPU-minutes per fold in fp32 on one AVX2 core)",
+        " 3.5 CPU-minutes per AGN-T fold in fp32 on one AVX2 core)",
         recipe="narrow",
     ),
     "cpu": Budget(
         "cpu",
         epochs=1000,
         max_steps_per_epoch=None,
-        max_steps=600,
-        description="600 optimiser steps per fold with the narrow recipe (the fast recipe's batch"
-        " norm and Adam 2e-3 after a warm-up, at half the widths): an AGN-T step takes about"
-        " 0.5 s in fp32 on one AVX2 core, so about 5 to 6 min per fold",
+        max_steps=400,
+        description="400 optimiser steps per fold with the narrow recipe (the fast recipe's batch"
+        " norm and Adam 2e-3 after a warm-up, at half the widths): 5 to 7 min of training per"
+        " model and fold in fp32 on one AVX2 core",
         recipe="narrow",
     ),
     "paper": Budget(
