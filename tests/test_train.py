@@ -77,7 +77,8 @@ def test_narrow_recipe_halves_the_widths_but_a_tiny_model_keeps_its_own() -> Non
     name, config, model = resolve_model(tiny_cfg(tiny=False, recipe="narrow"))
     assert name == "agn-t" and (config.conv_channels, config.feature_dim) == ((8, 16), 32)
     assert config.norm == "batch" and config.table_weight == 1.0
-    assert model.query_cnn.layers[0].out_channels == 8
+    first = next(m for m in model.query_cnn.modules() if isinstance(m, torch.nn.Conv2d))
+    assert first.out_channels == 8
     head = [m for m in model.usb.modules() if isinstance(m, torch.nn.Conv2d)][-1]
     assert head.in_channels == 32 // 2
     _, full, _ = resolve_model(tiny_cfg(tiny=False, recipe="fast"))

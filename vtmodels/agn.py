@@ -60,17 +60,11 @@ entry in :mod:`vtmodels.registry`):
     the image in 2 px steps. The support CNN stays the paper's.
 
   Measured on sim-vtgp (AGN-T, seen, fold 0, narrow recipe, fp32, one thread, ``bench/learn.py
-  --models agn-t --set query_pathway=...``), test AUROC grasp / translate / cw / ccw:
-
-  ======================  ============================  ============================
-  pathway, seed           400 steps                     800 steps
-  ======================  ============================  ============================
-  spatial, 0              0.803 / 0.651 / 0.547 / 0.476  0.831 / 0.625 / 0.546 / 0.493
-  dense, 0                0.845 / 0.655 / 0.793 / 0.725  0.902 / 0.799 / 0.861 / 0.857
-  dense, 1                0.881 / 0.542 / 0.786 / 0.773  0.888 / 0.779 / 0.861 / 0.827
-  ======================  ============================  ============================
-
-  (the ``centroid`` rule scores 0.706 / 0.860 / 0.864 / 0.897 on these episodes). A dense step
+  --models agn-t --set query_pathway=...``), test AUROC grasp / translate / cw / ccw after 400
+  and 800 steps: spatial, seed 0, 0.803 / 0.651 / 0.547 / 0.476 and 0.831 / 0.625 / 0.546 /
+  0.493; dense, seed 0, 0.845 / 0.655 / 0.793 / 0.725 and 0.902 / 0.799 / 0.861 / 0.857; dense,
+  seed 1, 0.881 / 0.542 / 0.786 / 0.773 and 0.888 / 0.779 / 0.861 / 0.827 (the ``centroid``
+  rule scores 0.706 / 0.860 / 0.864 / 0.897 on these episodes). A dense step
   costs about 1.4 times a spatial one. FCN-style skips from the query CNN's 22 x 22 and 44 x 44
   maps into the USB did not help the spatial pathway (0.772 / 0.638 / 0.459 / 0.487 and 0.799 /
   0.576 / 0.499 / 0.511 after 800 steps, seeds 0 and 1), and were not kept. The literal reading
@@ -332,9 +326,8 @@ def check_context(n: int) -> None:
 
 
 class ContextBlock(nn.Module):
-    """``n`` residual 3x3 convolutions on the fused map (11 x 11, or 44 x 44 with the dense
-    pathway, where they reach less far), dilations 1, 2, 4, ...:
-    ``x <- relu(x + BN(conv(x)))`` (no BN with ``norm="none"``), channels and size kept.
+    """``n`` residual 3x3 convolutions on the fused map (11 or 44 px grid), dilations 1, 2, 4,
+    ...: ``x <- relu(x + BN(conv(x)))`` (no BN with ``norm="none"``), channels and size kept.
 
     Each widens the receptive field by ``dilation`` cells (8 px) on every side. A query pixel in
     the image's corner changes the map up to 43 px away without them, 67 px with two and across
@@ -378,12 +371,22 @@ class TiledQueryFC(nn.Linear):
 
 
 def query_fc(pathway: str, channels: int) -> nn.Module:
-    """The CQB's fc for ``pathway``: ``spatial``, a 1x1 convolution (the fc's per-cell form,
-    (B, C, 11, 11) -> (B, C, 11, 11)); ``tiled``, :class:`TiledQueryFC`."""
+    """The CQB's fc for ``pathway``: ``dense`` and ``spatial``, a 1x1 convolution (the fc's
+    per-cell form, (B, C, g, g) -> (B, C, g, g)); ``tiled``, :class:`TiledQueryFC`."""
     check_query_pathway(pathway)
-    if pathway == "spatial":
-        return nn.Conv2d(channels, channels, 1)
-    return TiledQueryFC(channels)
+    if pathway == "tiled":
+        return TiledQueryFC(channels)
+    return nn.Conv2d(channels, channels, 1)
+
+
+def query_blocks(
+    pathway: str, conv_channels: tuple[int, int], d: int, norm: str, kernel: int, maps: int
+) -> tuple[nn.Module, nn.Module, nn.Module]:
+    """Query CNN, CQB fc and map head: DenseCNN + DenseHead if dense, else ImageCNN + the USB."""
+    fc = query_fc(pathway, d)
+    if pathway == "dense":
+        return DenseCNN(conv_channels, d, norm), fc, DenseHead(d, norm, maps)
+    return ImageCNN(conv_channels, d, norm), fc, UpSamplingBlock(d, kernel, norm, maps)
 
 
 class ChannelAttention(nn.Module):
@@ -556,9 +559,11 @@ class AGN(nn.Module):
         cells = d * FEATURE_GRID * FEATURE_GRID
         # Current Query Block
         norm = config.norm
-        dense_query = config.query_pathway == "dense"
-        self.query_cnn = (DenseCNN if dense_query else ImageCNN)(config.conv_channels, d, norm)
-        self.query_fc = query_fc("spatial" if dense_query else config.query_pathway, d)
+        maps = config.n_affordances if config.affordance_heads else 1
+        cnn, fc, head = query_blocks(
+            config.query_pathway, config.conv_channels, d, norm, config.upsample_kernel, maps
+        )
+        self.query_cnn, self.query_fc = cnn, fc
         self.affordance_mlp = dense(config.n_affordances, d)
         self.query_merge = dense_per_cell(2 * d, d, norm)
         # Previous Explorations Block
@@ -572,12 +577,7 @@ class AGN(nn.Module):
             dense_per_cell(3 * d, d, norm) if config.channel_reduction == "conv1x1" else None
         )
         self.context = ContextBlock(d, config.context, norm)
-        maps = config.n_affordances if config.affordance_heads else 1
-        self.usb: nn.Module = (
-            DenseHead(d, norm, maps)
-            if dense_query
-            else UpSamplingBlock(d, config.upsample_kernel, norm, maps)
-        )
+        self.usb = head
         init_parameters(self, generator or torch.Generator().manual_seed(0))
 
     @property
@@ -592,9 +592,9 @@ class AGN(nn.Module):
         b, k = support.shape[:2]
 
         # CQB: query image and affordance type -> a map (spatial, or one vector tiled).
-        query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, 11, 11)
+        query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, g, g), g = 44 or 11
         grid = query.shape[-1]
-        affordance = tile(self.affordance_mlp(batch["affordance"]), grid)  # (B, 64, 11, 11)
+        affordance = tile(self.affordance_mlp(batch["affordance"]), grid)  # (B, 64, g, g)
         query = self.query_merge(torch.cat([query, affordance], 1))  # (B, 64, 11, 11)
 
         # PEB: each support through CNN, attention, fc; fused with its touch vector.

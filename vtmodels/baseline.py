@@ -40,10 +40,7 @@ from vtmodels.agn import (
     UPSAMPLE_KERNELS,
     Batch,
     ContextBlock,
-    DenseCNN,
-    DenseHead,
     ImageCNN,
-    UpSamplingBlock,
     add_table_term,
     check_context,
     check_query_pathway,
@@ -53,7 +50,7 @@ from vtmodels.agn import (
     init_parameters,
     normalisation,
     point_bce,
-    query_fc,
+    query_blocks,
     tile,
 )
 
@@ -102,21 +99,17 @@ class Baseline(nn.Module):
         self.config = config
         d = config.feature_dim
         cells = d * FEATURE_GRID * FEATURE_GRID
-        dense_query = config.query_pathway == "dense"
-        cnn = DenseCNN if dense_query else ImageCNN
-        self.query_cnn = cnn(config.conv_channels, d, config.norm)
-        self.query_fc = query_fc("spatial" if dense_query else config.query_pathway, d)
+        cnn, fc, head = query_blocks(
+            config.query_pathway, config.conv_channels, d, config.norm, config.upsample_kernel, 1
+        )
+        self.query_cnn, self.query_fc = cnn, fc
         self.support_cnn = ImageCNN(config.conv_channels, d, config.norm)
         self.support_fc = nn.Linear(cells, d)
         self.touch_mlp = dense(config.touch_dim, d) if config.touch_dim else None
         self.support_merge = dense(2 * d if self.touch_mlp else d, d)
         self.reduce = dense_per_cell(3 * d, d, config.norm)
         self.context = ContextBlock(d, config.context, config.norm)
-        self.usb: nn.Module = (
-            DenseHead(d, config.norm, 1)
-            if dense_query
-            else UpSamplingBlock(d, config.upsample_kernel, config.norm)
-        )
+        self.usb = head
         init_parameters(self, generator or torch.Generator().manual_seed(0))
 
     @property
@@ -128,7 +121,7 @@ class Baseline(nn.Module):
         """Returns ``map`` (B, 1, 88, 88) in [0, 1] and its ``logit`` (fp32)."""
         support = batch["support_image"]  # (B, K, 3, 88, 88)
         b, k = support.shape[:2]
-        query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, 11, 11)
+        query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, g, g), g = 44 or 11
         vision = self.support_fc(self.support_cnn(support.flatten(0, 1)).flatten(1))  # (B·K, 64)
         if self.touch_mlp is not None:
             touch = self.touch_mlp(batch["support_touch"].flatten(0, 1))  # (B·K, 64)
