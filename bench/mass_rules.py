@@ -8,8 +8,8 @@ rule read about other centres, on a simulated dataset (it needs the true poses):
 * ``centroid``: the area centroid of the object (the pose's origin), what an image can show;
 * ``com``: the true centre of mass of the configuration; the rule's ceiling when the mass is
   known exactly (the simulator's ``oracle`` also knows friction and the physics);
-* ``touch``: the centre of mass estimated from the episode's k supports, as a model that read
-  them perfectly could. A support grasp that lifted the object (F/T ``fz`` above 0.5 N) measures
+* ``touch``: the centre of mass estimated from the episode's k supports with their true poses,
+  by a simple estimator. A support grasp that lifted the object (F/T ``fz`` above 0.5 N) measures
   the CoM's offset from the tool axis, ``(x, y) = (-ty, tx) / fz`` in the tool frame (the
   weight's moment, :mod:`vtdata.sim.sensors`); that offset is taken into the object frame with
   the support's own pose and averaged. A support push says on which side of its push line the
