@@ -34,7 +34,7 @@ import numpy as np
 
 from vtdata import schema as S
 from vtdata.sim import grasp as G
-from vtdata.sim.simulator import Simulator
+from vtdata.sim.simulator import Simulator, to_object_frame
 from vtdata.splits import load_splits
 from vtdata.store import affordance_labels, load_dataset
 from vtmodels.metrics import auroc, format_mean_sd, summarize_folds
@@ -74,7 +74,7 @@ def grasp_estimate(
     angle = ds.angle[s].astype(np.float64)  # type: ignore[attr-defined]
     pose = ds.pose[s].astype(np.float64)  # type: ignore[attr-defined]
     point = ds.point[s].astype(np.float64)  # type: ignore[attr-defined]
-    point_m = np.einsum("nji,nj->ni", rot(pose[:, 2]), (point - pose[:, :2]) * m_per_px)
+    point_m = to_object_frame(point, pose, m_per_px)[0]
     if sim is None or sim.profile.suction is not None:  # the cup holds the object where it lies
         return (point_m + np.einsum("nij,nj->ni", rot(angle - pose[:, 2]), tool)).mean(0)
     gp = sim.profile.grasp

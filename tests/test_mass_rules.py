@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from vtdata import schema as S
+from vtdata.sim.grasp import MODE_STABLE
 from vtdata.sim.simulate import simulate
 from vtdata.sim.simulator import Simulator, TrialNoise
 
@@ -41,7 +42,7 @@ def test_a_lifted_grasp_measures_the_true_centre_of_mass(profile: str) -> None:
             ds.angle[rows],
             TrialNoise.zeros(rows.size),
         )
-        held = np.flatnonzero(batch.info["mode"] == 0)  # mode 0: stable, the weight hangs free
+        held = np.flatnonzero(batch.info["mode"] == MODE_STABLE)  # the weight hangs free
         fake = SimpleNamespace(
             ft=batch.ft,
             angle=ds.angle[rows],

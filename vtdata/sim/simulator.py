@@ -116,7 +116,7 @@ def _span(lo_hi: tuple[float, float], u: np.ndarray) -> np.ndarray:
     return lo + (hi - lo) * u
 
 
-def _to_object(
+def to_object_frame(
     points_px: np.ndarray, pose: np.ndarray, m_per_px: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Batch image px [n, 2] -> object frame [n, 2] m for poses [n, 3]; also cos, sin of theta."""
@@ -239,7 +239,7 @@ class Simulator:
         outline face nearest the point (the face the fingertip touches)."""
         poly = self.polyominoes[self._object(object_name)]
         pose = np.asarray(pose, dtype=np.float64).reshape(1, 3)
-        p_obj, c, s = _to_object(
+        p_obj, c, s = to_object_frame(
             np.asarray(point_px, np.float64).reshape(1, 2), pose, self.profile.camera.m_per_px
         )
         face, _ = nearest_face(poly, p_obj)
@@ -362,7 +362,7 @@ class Simulator:
     ) -> tuple[Polyomino, MassModel, np.ndarray, np.ndarray, np.ndarray]:
         """(object, masses, points in the object frame [n, 2] m, cos theta, sin theta)."""
         poly = self.polyominoes[self.config_object[config]]
-        p_obj, c, s = _to_object(point_px, pose, self.profile.camera.m_per_px)
+        p_obj, c, s = to_object_frame(point_px, pose, self.profile.camera.m_per_px)
         return poly, self.masses[config], p_obj, c, s
 
     def _two_finger(
