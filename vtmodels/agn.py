@@ -591,11 +591,11 @@ class AGN(nn.Module):
         support = batch["support_image"]  # (B, K, 3, 88, 88)
         b, k = support.shape[:2]
 
-        # CQB: query image and affordance type -> a map (spatial, or one vector tiled).
+        # CQB: query image and affordance type -> a map (dense, spatial, or one vector tiled).
         query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, g, g), g = 44 or 11
         grid = query.shape[-1]
         affordance = tile(self.affordance_mlp(batch["affordance"]), grid)  # (B, 64, g, g)
-        query = self.query_merge(torch.cat([query, affordance], 1))  # (B, 64, 11, 11)
+        query = self.query_merge(torch.cat([query, affordance], 1))  # (B, 64, g, g)
 
         # PEB: each support through CNN, attention, fc; fused with its touch vector.
         features = self.support_cnn(support.flatten(0, 1))  # (B·K, 64, 11, 11)
@@ -610,7 +610,7 @@ class AGN(nn.Module):
         # USB: the query map and the two tiled support vectors -> 64 channels -> 1 x 88 x 88.
         fused = torch.cat([query, tile(positive, grid), tile(negative, grid)], 1)  # (B, 192, g, g)
         if self.reduce is not None:
-            fused = self.reduce(fused)  # (B, 64, 11, 11)
+            fused = self.reduce(fused)  # (B, 64, g, g)
         else:
             fused = reduce_channels_by_interpolation(fused, self.config.feature_dim)
         logit = self.usb(self.context(fused)).float()  # (B, 1 or A affordances, 88, 88)
