@@ -47,8 +47,8 @@ from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
 from vtdata.touch import TouchStats
 from vtmodels import reference
-from vtmodels.agn import pixel_auroc, table_margin
 from vtmodels.evaluate import fastest_precision
+from vtmodels.map_loss import pixel_auroc, table_margin
 from vtmodels.metrics import auroc
 from vtmodels.predict import predict_scores
 from vtmodels.train import make_optimizer, resolve_model

@@ -22,7 +22,7 @@ import torch
 from sklearn.metrics import roc_auc_score
 
 from tests.test_models import one_torch_thread
-from vtmodels.agn import value_at_points
+from vtmodels.map_loss import value_at_points
 from vtmodels.recipes import RECIPES
 from vtmodels.registry import AffordanceModel, build_tiny
 from vtmodels.train_loop import train_one_epoch

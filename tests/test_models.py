@@ -17,10 +17,9 @@ from vtmodels.agn import (
     AGN,
     AGNConfig,
     group_means,
-    pixel_auroc,
     reduce_channels_by_interpolation,
-    value_at_points,
 )
+from vtmodels.map_loss import pixel_auroc, value_at_points
 from vtmodels.registry import (
     MODELS,
     AffordanceModel,

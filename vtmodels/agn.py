@@ -127,10 +127,11 @@ entry in :mod:`vtmodels.registry`):
   as anywhere (about 0.8 for a trained baseline on sim-vtgp, its maximum in an image corner), and
   the map's maximum, the place a planner would act, is off the object. With ``table_weight`` w
   the loss gains ``w * mean_j BCE(M_j, 0)`` over the query image's plain-table pixels ``j``:
-  those farther than :data:`TABLE_MARGIN_PX` from the object, which is segmented from the table
-  by colour as for the ``centroid`` reference (:func:`vtdata.segment.table_masks`; the margin
-  keeps the pixels just outside a face, where a push's fingertip touches, out of the term). An
-  empty table affords neither a grasp nor a push, so this adds true labels, not a prior.
+  those farther than :data:`vtmodels.map_loss.TABLE_MARGIN_PX` from the object, which is
+  segmented from the table by colour as for the ``centroid`` reference
+  (:func:`vtdata.segment.table_masks`; the margin keeps the pixels just outside a face, where a
+  push's fingertip touches, out of the term). An empty table affords neither a grasp nor a
+  push, so this adds true labels, not a prior.
 * **One map per affordance** (``affordance_heads``). The paper gives the affordance type to the CQB
   as an input (one-hot, MLP to 64, merged with the query); read as the only place it enters, one map
   must serve every affordance, and the same pixel's labels for ``push_cw`` and ``push_ccw`` are
@@ -154,6 +155,22 @@ entry in :mod:`vtmodels.registry`):
   after 1200 steps, no context 0.839 / 0.656 / 0.638 / 0.558; two, seed 0 0.854 / 0.715 / 0.851 /
   0.802 and seed 1 0.863 / 0.657 / 0.490 / 0.579; three 0.881 / 0.670 / 0.623 / 0.592. Two seeds
   of the same network differ more than the settings do, so the default stays without it.
+* **Keypoints and lines** (``keypoints``, ``keypoint_lines``; default 0, none). A push's label
+  at a pixel is the sign of the pixel's offset from a line through the centre of mass along the
+  face's normal: a product of where the whole object lies and which face the pixel is on.
+  ``keypoints = n`` gives the query map each cell's offsets from ``n`` learned image points (a
+  spatial soft-argmax, :class:`vtmodels.keypoints.KeypointOffsets`), and ``keypoint_lines = m``
+  adds to the dense head's input ``m`` products of those offsets with coefficients read from the
+  cell's features (:class:`vtmodels.keypoints.KeypointLines`), so the head need not learn to
+  multiply. Measured on sim-vtgp (AGN-T, seen, fold 0, narrow recipe, fp32, one thread,
+  ``bench/learn.py --models agn-t --set keypoints=4 --set keypoint_lines=8``), grasp / translate
+  / cw / ccw after 400 steps, seed 0 0.881 / 0.683 / 0.809 / 0.789, seed 1 0.882 / 0.630 / 0.803 /
+  0.729 (without: 0.845 / 0.655 / 0.793 / 0.725 and 0.881 / 0.542 / 0.786 / 0.773); after 800
+  steps 0.857 / 0.830 / 0.861 / 0.835 and 0.866 / 0.759 / 0.843 / 0.826 (without: 0.902 / 0.799 /
+  0.861 / 0.857 and 0.888 / 0.779 / 0.861 / 0.827). Offsets alone (``keypoints=4``) after 400:
+  0.881 / 0.623 / 0.716 / 0.680 and 0.857 / 0.545 / 0.835 / 0.778. The pushes gain a little at
+  400 steps and nothing at 800, the grasp loses at 800, so the default stays without them
+  (registry entry ``agn-t-keypoints``, 4 and 8).
 * **Initialisation.** Not given; He (Kaiming) uniform weights for ReLU and zero biases, drawn
   from an explicit ``torch.Generator`` (:func:`init_parameters`).
 * **The query's point** is the nearest pixel, ``(round(y), round(x))`` clamped into the image,
@@ -171,6 +188,8 @@ from torch import nn
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 from vtdata.touch import MODALITIES, TOUCH_DIM
+from vtmodels.keypoints import KeypointLines, KeypointOffsets, check_keypoints
+from vtmodels.map_loss import Batch, add_table_term, pixel_auroc, point_bce
 
 FEATURE_GRID = IMAGE_SIZE // 8  # 88 -> 44 -> 22 -> 11 after three 2x2 max poolings
 QUERY_PATHWAYS = ("spatial", "tiled", "dense")
@@ -178,9 +197,6 @@ NORMS = ("none", "batch")
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
 UPSAMPLE_KERNELS = (5, 6)  # kernel + output_padding = 6 doubles the size at stride 2, padding 2
 MAX_CONTEXT = 3  # dilations 1, 2, 4 already span the 11 x 11 grid
-TABLE_MARGIN_PX = 3  # table pixels this close to the object are not supervised (pushes touch it)
-
-Batch = dict[str, torch.Tensor]
 
 
 @dataclass(frozen=True)
@@ -200,6 +216,8 @@ class AGNConfig:
     table_weight: float = 0.0  # weight of the plain-table term of the loss; 0 is eq. 1 exactly
     affordance_heads: bool = True  # one output map per affordance, the queried one's is read
     context: int = 0  # residual dilated 3x3 convs on the fused map before the USB
+    keypoints: int = 0  # learned keypoints whose offsets the query map gains (vtmodels.keypoints)
+    keypoint_lines: int = 0  # signed distances to lines through them, into the dense head
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
@@ -217,6 +235,7 @@ class AGNConfig:
                 "padding 2: use 6 (output_padding 0) or 5 (output_padding 1)"
             )
         check_context(self.context)
+        check_keypoints(self.keypoints, self.keypoint_lines, self.query_pathway)
         if self.feature_dim % self.attention_reduction or self.feature_dim % 4:
             raise VtError(
                 f"feature_dim {self.feature_dim} must be divisible by 4 and by "
@@ -290,10 +309,11 @@ class DenseCNN(nn.Module):
 class DenseHead(nn.Module):
     """44 x 44 features -> relu(conv1x1) to half the channels -> conv1x1 -> bilinear, 88 x 88."""
 
-    def __init__(self, channels: int, norm: str, maps: int) -> None:
+    def __init__(self, channels: int, norm: str, maps: int, extra: int = 0) -> None:
         super().__init__()
         self.layers = nn.Sequential(
-            *dense_per_cell(channels, channels // 2, norm), nn.Conv2d(channels // 2, maps, 1)
+            *dense_per_cell(channels + extra, channels // 2, norm),
+            nn.Conv2d(channels // 2, maps, 1),
         )
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
@@ -380,12 +400,18 @@ def query_fc(pathway: str, channels: int) -> nn.Module:
 
 
 def query_blocks(
-    pathway: str, conv_channels: tuple[int, int], d: int, norm: str, kernel: int, maps: int
+    pathway: str,
+    conv_channels: tuple[int, int],
+    d: int,
+    norm: str,
+    kernel: int,
+    maps: int,
+    extra: int = 0,
 ) -> tuple[nn.Module, nn.Module, nn.Module]:
     """Query CNN, CQB fc and map head: DenseCNN + DenseHead if dense, else ImageCNN + the USB."""
     fc = query_fc(pathway, d)
     if pathway == "dense":
-        return DenseCNN(conv_channels, d, norm), fc, DenseHead(d, norm, maps)
+        return DenseCNN(conv_channels, d, norm), fc, DenseHead(d, norm, maps, extra)
     return ImageCNN(conv_channels, d, norm), fc, UpSamplingBlock(d, kernel, norm, maps)
 
 
@@ -472,64 +498,6 @@ def reduce_channels_by_interpolation(features: torch.Tensor, n_out: int) -> torc
     return out.reshape(b, n_out, h, w)
 
 
-def value_at_points(maps: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    """The map's value at each point's nearest pixel: maps (B, 1, H, W) or (B, H, W), points
-    (B, 2) as (x = column, y = row) px -> (B,). Pixel centres are at integer coordinates."""
-    flat = maps.reshape(maps.shape[0], -1)  # (B, H·W)
-    h, w = maps.shape[-2:]
-    col = torch.round(points[:, 0]).long().clamp(0, w - 1)
-    row = torch.round(points[:, 1]).long().clamp(0, h - 1)
-    return flat.gather(1, (row * w + col)[:, None])[:, 0]
-
-
-def point_bce(logits: torch.Tensor, batch: Batch) -> torch.Tensor:
-    """BCE of the map at the query's point against the query's label, in fp32. logits (B,1,H,W)."""
-    at_point = value_at_points(logits.float(), batch["query_point"])  # (B,)
-    return F.binary_cross_entropy_with_logits(at_point, batch["label"].float())
-
-
-def pixel_auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
-    """AUROC of per-pixel ``scores`` for binary ``labels`` (same shape, any layout): the
-    Mann-Whitney statistic ``(R_pos - n_pos (n_pos + 1) / 2) / (n_pos n_neg)`` over ranks with
-    ties averaged, as ``sklearn.metrics.roc_auc_score``. NaN when one class is absent."""
-    s = scores.detach().reshape(-1).double()
-    y = labels.detach().reshape(-1) > 0.5
-    n_pos = int(y.sum())
-    n_neg = y.numel() - n_pos
-    if n_pos == 0 or n_neg == 0:
-        return float("nan")
-    _, inverse, counts = torch.unique(s, sorted=True, return_inverse=True, return_counts=True)
-    last = counts.cumsum(0).double()  # 1-based rank of each distinct value's last copy
-    mid_rank = last - (counts.double() - 1) / 2  # the average rank of its copies
-    rank_sum = float(mid_rank[inverse][y].sum())
-    return (rank_sum - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg)
-
-
-def table_bce(logits: torch.Tensor, batch: Batch) -> torch.Tensor:
-    """Mean BCE of the map against failure over the query images' plain-table pixels
-    (``query_table``, :class:`vtdata.episodes.EpisodeDataset` with ``table_margin``), fp32."""
-    table = batch["query_table"].float()[:, None]  # (B, 1, H, W)
-    return (F.softplus(logits.float()) * table).sum() / table.sum().clamp(min=1.0)
-
-
-def add_table_term(
-    loss: torch.Tensor, metrics: dict[str, float], logits: torch.Tensor, batch: Batch, weight: float
-) -> torch.Tensor:
-    """``loss + weight * table_bce`` where the weight is set and the batch carries
-    ``query_table`` (``metrics["table_bce"]`` then holds the term), else ``loss`` unchanged."""
-    if not weight or "query_table" not in batch:
-        return loss
-    table = table_bce(logits, batch)
-    metrics["table_bce"] = table.item()
-    return loss + weight * table
-
-
-def table_margin(config: object) -> int | None:
-    """The ``table_margin`` an :class:`~vtdata.episodes.EpisodeDataset` needs for a model of
-    ``config``: :data:`TABLE_MARGIN_PX` where its loss has the plain-table term, else None."""
-    return TABLE_MARGIN_PX if getattr(config, "table_weight", 0.0) > 0 else None
-
-
 def init_parameters(module: nn.Module, generator: torch.Generator) -> None:
     """He initialisation for ReLU networks, drawn from ``generator``: every conv and linear weight
     uniform in ``+-sqrt(6 / fan_in)`` (``kaiming_uniform_``, ``nonlinearity="relu"``), biases 0.
@@ -560,12 +528,15 @@ class AGN(nn.Module):
         # Current Query Block
         norm = config.norm
         maps = config.n_affordances if config.affordance_heads else 1
+        lines = KeypointLines(d, config.keypoints, config.keypoint_lines)
         cnn, fc, head = query_blocks(
-            config.query_pathway, config.conv_channels, d, norm, config.upsample_kernel, maps
-        )
-        self.query_cnn, self.query_fc = cnn, fc
+            config.query_pathway, config.conv_channels, d, norm, config.upsample_kernel, maps,
+            lines.lines,
+        )  # fmt: skip
+        self.query_cnn, self.query_fc, self.lines = cnn, fc, lines
         self.affordance_mlp = dense(config.n_affordances, d)
-        self.query_merge = dense_per_cell(2 * d, d, norm)
+        self.keypoints = KeypointOffsets(d, config.keypoints)
+        self.query_merge = dense_per_cell(2 * d + 2 * config.keypoints, d, norm)
         # Previous Explorations Block
         self.support_cnn = ImageCNN(config.conv_channels, d, norm)
         self.attention = ChannelAttention(d, config.attention_reduction)
@@ -595,7 +566,8 @@ class AGN(nn.Module):
         query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, g, g), g = 44 or 11
         grid = query.shape[-1]
         affordance = tile(self.affordance_mlp(batch["affordance"]), grid)  # (B, 64, g, g)
-        query = self.query_merge(torch.cat([query, affordance], 1))  # (B, 64, g, g)
+        offsets = self.keypoints(query)  # (B, 2n, g, g): each cell's offset from n keypoints
+        query = self.query_merge(torch.cat([query, affordance, offsets], 1))  # (B, 64, g, g)
 
         # PEB: each support through CNN, attention, fc; fused with its touch vector.
         features = self.support_cnn(support.flatten(0, 1))  # (B·K, 64, 11, 11)
@@ -613,7 +585,8 @@ class AGN(nn.Module):
             fused = self.reduce(fused)  # (B, 64, g, g)
         else:
             fused = reduce_channels_by_interpolation(fused, self.config.feature_dim)
-        logit = self.usb(self.context(fused)).float()  # (B, 1 or A affordances, 88, 88)
+        fused = self.lines(self.context(fused), offsets)  # (B, 64 + lines, g, g)
+        logit = self.usb(fused).float()  # (B, 1 or A affordances, 88, 88)
         if self.config.affordance_heads:  # the queried affordance's map
             logit = (logit * batch["affordance"].float()[:, :, None, None]).sum(1, keepdim=True)
 

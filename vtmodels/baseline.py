@@ -38,10 +38,8 @@ from vtdata.touch import MODALITIES, TOUCH_DIM
 from vtmodels.agn import (
     FEATURE_GRID,
     UPSAMPLE_KERNELS,
-    Batch,
     ContextBlock,
     ImageCNN,
-    add_table_term,
     check_context,
     check_query_pathway,
     dense,
@@ -49,10 +47,11 @@ from vtmodels.agn import (
     group_means,
     init_parameters,
     normalisation,
-    point_bce,
     query_blocks,
     tile,
 )
+from vtmodels.keypoints import KeypointLines, KeypointOffsets, check_keypoints
+from vtmodels.map_loss import Batch, add_table_term, point_bce
 
 
 @dataclass(frozen=True)
@@ -68,6 +67,8 @@ class BaselineConfig:
     upsample_kernel: int = 6
     table_weight: float = 0.0  # as AGNConfig.table_weight
     context: int = 0  # as AGNConfig.context
+    keypoints: int = 0  # as AGNConfig.keypoints
+    keypoint_lines: int = 0  # as AGNConfig.keypoint_lines
 
     def __post_init__(self) -> None:
         if self.affordance not in AFFORDANCES:
@@ -77,6 +78,7 @@ class BaselineConfig:
         check_query_pathway(self.query_pathway)
         normalisation(self.norm, 1)
         check_context(self.context)
+        check_keypoints(self.keypoints, self.keypoint_lines, self.query_pathway)
         if self.upsample_kernel not in UPSAMPLE_KERNELS:
             raise VtError(f"upsample_kernel {self.upsample_kernel} must be 5 or 6")
         if self.feature_dim % 4:
@@ -99,15 +101,18 @@ class Baseline(nn.Module):
         self.config = config
         d = config.feature_dim
         cells = d * FEATURE_GRID * FEATURE_GRID
+        lines = KeypointLines(d, config.keypoints, config.keypoint_lines)
         cnn, fc, head = query_blocks(
-            config.query_pathway, config.conv_channels, d, config.norm, config.upsample_kernel, 1
-        )
-        self.query_cnn, self.query_fc = cnn, fc
+            config.query_pathway, config.conv_channels, d, config.norm, config.upsample_kernel, 1,
+            lines.lines,
+        )  # fmt: skip
+        self.query_cnn, self.query_fc, self.lines = cnn, fc, lines
         self.support_cnn = ImageCNN(config.conv_channels, d, config.norm)
         self.support_fc = nn.Linear(cells, d)
         self.touch_mlp = dense(config.touch_dim, d) if config.touch_dim else None
         self.support_merge = dense(2 * d if self.touch_mlp else d, d)
-        self.reduce = dense_per_cell(3 * d, d, config.norm)
+        self.keypoints = KeypointOffsets(d, config.keypoints)
+        self.reduce = dense_per_cell(3 * d + 2 * config.keypoints, d, config.norm)
         self.context = ContextBlock(d, config.context, config.norm)
         self.usb = head
         init_parameters(self, generator or torch.Generator().manual_seed(0))
@@ -129,8 +134,11 @@ class Baseline(nn.Module):
         supports = self.support_merge(vision).reshape(b, k, -1)  # (B, K, 64)
         positive, negative = group_means(supports, batch["support_label"])  # 2 x (B, 64)
         grid = query.shape[-1]
-        fused = torch.cat([query, tile(positive, grid), tile(negative, grid)], 1)  # (B, 192, g, g)
-        logit = self.usb(self.context(self.reduce(fused))).float()  # (B, 1, 88, 88)
+        offsets = self.keypoints(query)  # (B, 2n, g, g): each cell's offset from n keypoints
+        supports_tiled = [tile(positive, grid), tile(negative, grid)]
+        fused = torch.cat([query, *supports_tiled, offsets], 1)  # (B, 192 + 2n, g, g)
+        fused = self.lines(self.context(self.reduce(fused)), offsets)  # (B, 64 + lines, g, g)
+        logit = self.usb(fused).float()  # (B, 1, 88, 88)
         return {"map": torch.sigmoid(logit), "logit": logit}
 
     def loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:

@@ -17,6 +17,7 @@ MODALITIES: dict[str, str] = {
     "agn-t-k5": "ft+tactile",
     "agn-t-interp": "ft+tactile",
     "agn-t-onemap": "ft+tactile",
+    "agn-t-keypoints": "ft+tactile",
     "baseline-spatial": "ft",
     "agn-spatial": "ft",
     "agn-t-spatial": "ft+tactile",
@@ -35,6 +36,8 @@ DESCRIPTIONS: dict[str, str] = {
     "agn-t-k5": "AGN-T-spatial with ConvTranspose kernel 5 + output_padding 1 instead of kernel 6",
     "agn-t-interp": "AGN-T with the paper's literal 192 -> 64 linear interpolation along channels",
     "agn-t-onemap": "AGN-T with one map for every affordance (ablation of the per-affordance maps)",
+    "agn-t-keypoints": "AGN-T whose dense head also reads each pixel's signed distances to lines"
+    " through 4 learned keypoints (vtmodels.keypoints)",
     "baseline-spatial": "baseline with the 11x11 query map and the up-sampling block (ablation)",
     "agn-spatial": "AGN with the 11x11 query map and the up-sampling block (ablation)",
     "agn-t-spatial": "AGN-T with the 11x11 query map and the up-sampling block (ablation)",

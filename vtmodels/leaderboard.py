@@ -89,6 +89,7 @@ MODEL_ORDER = (
     "agn-t-k5",
     "agn-t-interp",
     "agn-t-onemap",
+    "agn-t-keypoints",
     "baseline-spatial",
     "agn-spatial",
     "agn-t-spatial",

@@ -31,6 +31,7 @@ MODELS: dict[str, tuple[type[AffordanceModel], ModelConfig]] = {
     ),
     "agn-t-interp": (AGN, AGNConfig(modality="ft+tactile", channel_reduction="interpolate")),
     "agn-t-onemap": (AGN, AGNConfig(modality="ft+tactile", affordance_heads=False)),
+    "agn-t-keypoints": (AGN, AGNConfig(modality="ft+tactile", keypoints=4, keypoint_lines=8)),
     "baseline-spatial": (Baseline, BaselineConfig(query_pathway="spatial")),
     "agn-spatial": (AGN, AGNConfig(modality="ft", query_pathway="spatial")),
     "agn-t-spatial": (AGN, AGNConfig(modality="ft+tactile", query_pathway="spatial")),

@@ -141,6 +141,12 @@ NOTES: dict[str, RecipeNotes] = {
         PAPER,
         _TRAIN_AGN.format(name="agn-t-onemap"),
     ),
+    "agn-t-keypoints": RecipeNotes(
+        "",
+        "III-A (learned keypoints and lines through them in the dense head, variant)",
+        PAPER,
+        _TRAIN_AGN.format(name="agn-t-keypoints"),
+    ),
     "baseline-spatial": RecipeNotes(
         "",
         "III-A (11x11 query map and up-sampling block, ablation)",

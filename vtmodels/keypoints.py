@@ -1,0 +1,104 @@
+"""Learned keypoints of the query map, and every cell's offset from them (``AGNConfig.keypoints``).
+
+A push's outcome turns on which side of the push line the object's centre of mass lies, so a
+map pixel's label depends on where the pixel lies relative to the whole object, not only on
+what it sees around it. Convolutions see a window; a spatial soft-argmax (Levine et al. 2016,
+"End-to-end training of deep visuomotor policies") turns a feature map into a few image points
+at once: for each keypoint ``k`` a 1x1 convolution gives logits ``a_k`` over the grid, and the
+keypoint is the softmax-weighted mean of the cells' coordinates,
+
+    kx_k = sum_ij softmax(a_k)_ij * x_j,    ky_k = sum_ij softmax(a_k)_ij * y_i,
+
+with ``x, y`` in [-1, 1] across the grid (cell centres, ``align_corners=True`` style). The block
+returns each cell's offset from each keypoint, ``(x_j - kx_k, y_i - ky_k)``: ``2 n`` channels that
+the map's per-cell layers can read, so that "on this side of the object's centre" is a linear
+function of a channel instead of a rule learnt separately at every place. Flipping the image
+flips the logits, the keypoints and the offsets with it, so the flip augmentation stays a
+symmetry.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from vtdata.errors import VtError
+
+MAX_KEYPOINTS = 16
+MAX_LINES = 64
+
+
+class KeypointOffsets(nn.Module):
+    """(B, C, H, W) features -> (B, 2 n, H, W): each cell's x offsets from the ``n`` keypoints,
+    then its y offsets (see the module docstring). ``n = 0`` returns (B, 0, H, W)."""
+
+    def __init__(self, channels: int, n: int) -> None:
+        super().__init__()
+        self.n = n
+        self.to_logits = nn.Conv2d(channels, n, 1) if n else None
+
+    def points(self, features: torch.Tensor) -> torch.Tensor:
+        """The keypoints, (B, n, 2) as (x, y) in [-1, 1] (-1: the first column or row's centre)."""
+        if self.to_logits is None:
+            return features.new_zeros(features.shape[0], 0, 2)
+        h, w = features.shape[-2:]
+        weights = self.to_logits(features).float().flatten(2).softmax(-1)  # (B, n, H·W)
+        xs, ys = _cell_coordinates(h, w, features.device)
+        return torch.stack([(weights * xs).sum(-1), (weights * ys).sum(-1)], -1)  # (B, n, 2)
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        h, w = features.shape[-2:]
+        points = self.points(features)  # (B, n, 2)
+        xs, ys = _cell_coordinates(h, w, features.device)
+        dx = xs.view(1, 1, h, w) - points[:, :, 0, None, None]  # (B, n, H, W)
+        dy = ys.view(1, 1, h, w) - points[:, :, 1, None, None]
+        return torch.cat([dx, dy], 1).to(features.dtype)
+
+
+def _cell_coordinates(h: int, w: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """x and y of every cell, row-major (H·W,) each, in [-1, 1]."""
+    x = torch.linspace(-1.0, 1.0, w, device=device)
+    y = torch.linspace(-1.0, 1.0, h, device=device)
+    return x.repeat(h), y.repeat_interleave(w)
+
+
+def check_keypoints(n: int, lines: int = 0, pathway: str = "dense") -> None:
+    """``n`` keypoints and ``lines`` lines through them are a valid config for ``pathway``."""
+    if not 0 <= n <= MAX_KEYPOINTS:
+        raise VtError(f"keypoints {n}: expected 0 to {MAX_KEYPOINTS}")
+    if not 0 <= lines <= MAX_LINES:
+        raise VtError(f"keypoint_lines {lines}: expected 0 to {MAX_LINES}")
+    if lines and (not n or pathway != "dense"):
+        raise VtError(
+            f"keypoint_lines {lines} needs keypoints > 0 and the dense query pathway (got "
+            f"keypoints {n}, query_pathway {pathway!r})"
+        )
+
+
+class KeypointLines(nn.Module):
+    """``lines`` signed distances to lines through the keypoints, appended to a feature map.
+
+    A 1x1 convolution of the features gives at every cell ``2 n`` coefficients per line, and line
+    ``j``'s channel is their dot product with the cell's offsets from the ``n`` keypoints,
+    ``z_j = sum_c A_jc(f) * offset_c``: where ``A`` reads the orientation of the face a pixel
+    lies on, ``z_j`` is the pixel's signed distance from the line through a keypoint along that
+    face's normal, the quantity a push's outcome turns on. The product is built in, so the
+    per-cell layers after it need not learn to multiply. (B, C, H, W) features and (B, 2 n, H,
+    W) offsets -> (B, C + lines, H, W); ``lines = 0`` returns the features.
+    """
+
+    def __init__(self, channels: int, n: int, lines: int) -> None:
+        super().__init__()
+        self.n, self.lines = n, lines if n else 0
+        self.to_coefficients = nn.Conv2d(channels, self.lines * 2 * n, 1) if self.lines else None
+
+    def forward(self, features: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+        if self.to_coefficients is None:
+            return features
+        b, _, h, w = features.shape
+        coefficients = self.to_coefficients(features).view(b, self.lines, 2 * self.n, h, w)
+        z = (coefficients * offsets[:, None]).sum(2)  # (B, lines, H, W)
+        return torch.cat([features, z], 1)
+
+
+__all__ = ["MAX_KEYPOINTS", "MAX_LINES", "KeypointLines", "KeypointOffsets", "check_keypoints"]
