@@ -169,8 +169,12 @@ entry in :mod:`vtmodels.registry`):
   steps 0.857 / 0.830 / 0.861 / 0.835 and 0.866 / 0.759 / 0.843 / 0.826 (without: 0.902 / 0.799 /
   0.861 / 0.857 and 0.888 / 0.779 / 0.861 / 0.827). Offsets alone (``keypoints=4``) after 400:
   0.881 / 0.623 / 0.716 / 0.680 and 0.857 / 0.545 / 0.835 / 0.778. The pushes gain a little at
-  400 steps and nothing at 800, the grasp loses at 800, so the default stays without them
-  (registry entry ``agn-t-keypoints``, 4 and 8).
+  400 steps and nothing at 800, the grasp loses at 800. On held-out objects they help more:
+  ``vt eval --models agn-t-keypoints --settings unseen --folds 5 --budget cpu`` gives 0.857 /
+  0.623 / 0.784 / 0.806 (fold sd 0.086 / 0.083 / 0.020 / 0.050) against the default's 0.860 /
+  0.564 / 0.739 / 0.744 (0.106 / 0.118 / 0.076 / 0.095), still below ``centroid`` (0.469 / 0.854
+  / 0.892 / 0.897). Measured on one setting only, so the default stays without them (registry
+  entry ``agn-t-keypoints``, 4 and 8).
 * **Initialisation.** Not given; He (Kaiming) uniform weights for ReLU and zero biases, drawn
   from an explicit ``torch.Generator`` (:func:`init_parameters`).
 * **The query's point** is the nearest pixel, ``(round(y), round(x))`` clamped into the image,
