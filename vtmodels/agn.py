@@ -173,8 +173,9 @@ entry in :mod:`vtmodels.registry`):
   ``vt eval --models agn-t-keypoints --settings unseen --folds 5 --budget cpu`` gives 0.857 /
   0.623 / 0.784 / 0.806 (fold sd 0.086 / 0.083 / 0.020 / 0.050) against the default's 0.860 /
   0.564 / 0.739 / 0.744 (0.106 / 0.118 / 0.076 / 0.095), still below ``centroid`` (0.469 / 0.854
-  / 0.892 / 0.897). Measured on one setting only, so the default stays without them (registry
-  entry ``agn-t-keypoints``, 4 and 8).
+  / 0.892 / 0.897). On the five seen folds 0.916 / 0.702 / 0.797 / 0.810 against 0.911 / 0.679
+  / 0.791 / 0.781, inside one fold sd. Not the default yet (registry entry ``agn-t-keypoints``,
+  4 and 8): the tables measured with the default have not been measured again with it.
 * **Initialisation.** Not given; He (Kaiming) uniform weights for ReLU and zero biases, drawn
   from an explicit ``torch.Generator`` (:func:`init_parameters`).
 * **The query's point** is the nearest pixel, ``(round(y), round(x))`` clamped into the image,

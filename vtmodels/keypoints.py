@@ -42,14 +42,19 @@ class KeypointOffsets(nn.Module):
         if self.to_logits is None:
             return features.new_zeros(features.shape[0], 0, 2)
         h, w = features.shape[-2:]
+        return self._points(features, *_cell_coordinates(h, w, features.device))
+
+    def _points(self, features: torch.Tensor, xs: torch.Tensor, ys: torch.Tensor) -> torch.Tensor:
+        assert self.to_logits is not None
         weights = self.to_logits(features).float().flatten(2).softmax(-1)  # (B, n, H·W)
-        xs, ys = _cell_coordinates(h, w, features.device)
         return torch.stack([(weights * xs).sum(-1), (weights * ys).sum(-1)], -1)  # (B, n, 2)
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
-        h, w = features.shape[-2:]
-        points = self.points(features)  # (B, n, 2)
+        b, _, h, w = features.shape
+        if self.to_logits is None:
+            return features.new_zeros(b, 0, h, w)
         xs, ys = _cell_coordinates(h, w, features.device)
+        points = self._points(features, xs, ys)  # (B, n, 2)
         dx = xs.view(1, 1, h, w) - points[:, :, 0, None, None]  # (B, n, H, W)
         dy = ys.view(1, 1, h, w) - points[:, :, 1, None, None]
         return torch.cat([dx, dy], 1).to(features.dtype)
