@@ -172,6 +172,7 @@ def test_one_episode_pixel_by_pixel_after_flips() -> None:
 
     ep = EpisodeDataset(ds, part, k=5, modality="ft", stats=stats, augment=True, seed=11)
     seen_flips: set[tuple[bool, bool]] = set()
+    checked_labels: set[tuple[int, bool]] = set()  # (action, mirrored) of the checked queries
     for epoch in range(6):
         ep.set_epoch(epoch)
         for i in range(len(ep)):
@@ -183,6 +184,15 @@ def test_one_episode_pixel_by_pixel_after_flips() -> None:
             qp = item["query_point"].numpy()
             flip_h = bool(np.isclose(qp[0], 87 - x)) and not np.isclose(x, 43.5)
             flip_v = bool(np.isclose(qp[1], 87 - y)) and not np.isclose(y, 43.5)
+            # Every affordance the query's outcome decides, in the shown scene (by hand).
+            o = int(ds.outcome[q])
+            if ds.action[q] == 0:
+                want_labels = [float(o == 1), -1.0, -1.0, -1.0]
+            else:
+                cw, ccw = (o == 3, o == 2) if flip_h != flip_v else (o == 2, o == 3)
+                want_labels = [-1.0, float(o == 1), float(cw), float(ccw)]
+            assert item["query_labels"].tolist() == want_labels
+            checked_labels.add((int(ds.action[q]), flip_h != flip_v))
             if (flip_h, flip_v) in seen_flips:
                 continue
             seen_flips.add((flip_h, flip_v))
@@ -231,6 +241,22 @@ def test_one_episode_pixel_by_pixel_after_flips() -> None:
                 item["support_touch"].numpy(), want_touch, rtol=1e-5, atol=1e-5
             )
     assert seen_flips == {(False, False), (True, False), (False, True), (True, True)}
+    assert checked_labels == {(0, False), (0, True), (1, False), (1, True)}
+
+
+def test_query_labels_only_for_the_affordances_asked_for() -> None:
+    ds = _hand_dataset()
+    part = np.arange(12)
+    stats = TouchStats.fit(ds, part, "ft")
+    ep = EpisodeDataset(ds, part, k=5, modality="ft", stats=stats, affordances=["push_cw"])
+    batch = ep.assemble(np.arange(len(ep)))
+    pushes = np.arange(6, 12)  # every query is a push, queried for cw only
+    assert sorted(ep.index[ep._query].tolist()) == pushes.tolist()
+    outcome = ds.outcome[ep.index[ep._query]]
+    want = np.stack(
+        [np.full(len(ep), -1.0), np.full(len(ep), -1.0), outcome == 2, np.full(len(ep), -1.0)], 1
+    )
+    np.testing.assert_array_equal(batch["query_labels"], want)
 
 
 def test_own_mask_is_used_and_flipped() -> None:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.test_models import make_batch
 from vtdata.errors import VtError
 from vtmodels.keypoints import (
     MAX_KEYPOINTS,
@@ -13,7 +14,9 @@ from vtmodels.keypoints import (
     KeypointLines,
     KeypointOffsets,
     check_keypoints,
+    region_centre,
 )
+from vtmodels.registry import build_tiny
 
 
 def block_with_logits(logits: np.ndarray) -> tuple[KeypointOffsets, torch.Tensor]:
@@ -97,3 +100,42 @@ def test_lines_need_keypoints_and_the_dense_pathway() -> None:
     for n, lines, pathway in ((0, 8, "dense"), (4, 8, "spatial"), (4, MAX_LINES + 1, "dense")):
         with pytest.raises(VtError, match="keypoint_lines"):
             check_keypoints(n, lines, pathway)
+
+
+def test_region_centre_is_the_non_table_pixels_centroid_in_cell_coordinates() -> None:
+    table = np.ones((2, 88, 88), dtype=np.float32)
+    table[0, 10:20, 30:50] = 0.0  # rows 10..19, columns 30..49: centroid (39.5, 14.5) px
+    got = region_centre(torch.from_numpy(table), 44).numpy()
+    # pixel p lies at cell (p + 0.5) 44 / 88 - 0.5, cell j at 2 j / 43 - 1
+    want_x = 2 * ((39.5 + 0.5) / 2 - 0.5) / 43 - 1
+    want_y = 2 * ((14.5 + 0.5) / 2 - 0.5) / 43 - 1
+    np.testing.assert_allclose(got[0], [want_x, want_y], atol=1e-6)
+    np.testing.assert_allclose(got[1], [0.0, 0.0])  # all table: the centre
+    full = np.zeros((1, 88, 88), dtype=np.float32)  # no table at all: the image's centre
+    np.testing.assert_allclose(
+        region_centre(torch.from_numpy(full), 44).numpy(), [[0, 0]], atol=1e-6
+    )
+
+
+def test_keypoint_anchor_adds_the_squared_distance_of_keypoint_0_from_the_centre() -> None:
+    model = build_tiny("agn-t", keypoints=2, keypoint_anchor=0.5)
+    batch = make_batch(b=2, k=3, seed=7)
+    with torch.no_grad():
+        plain, _ = model.loss(batch)  # no query_table: no term
+        table = np.ones((2, 88, 88), dtype=np.float32)
+        table[0, 40:60, 10:30] = 0.0
+        table[1, 0:8, 80:88] = 0.0
+        batch["query_table"] = torch.from_numpy(table)
+        loss, metrics = model.loss(batch)
+        k0 = model(batch)["keypoints"][:, 0].numpy()  # (2, 2)
+    centre = region_centre(batch["query_table"], 44).numpy()
+    want = float(((k0 - centre) ** 2).sum(1).mean())
+    assert metrics["keypoint_anchor"] == pytest.approx(want, rel=1e-5)
+    assert float(loss) == pytest.approx(float(plain) + 0.5 * want, rel=1e-5)
+
+
+def test_keypoint_anchor_needs_a_keypoint() -> None:
+    with pytest.raises(VtError, match="keypoint_anchor"):
+        build_tiny("agn-t", keypoint_anchor=1.0)
+    with pytest.raises(VtError, match="keypoint_anchor"):
+        build_tiny("agn-t", keypoints=1, keypoint_anchor=-1.0)

@@ -14,6 +14,7 @@ sklearn on a held-out batch.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 
 import numpy as np
@@ -24,7 +25,7 @@ from sklearn.metrics import roc_auc_score
 from tests.test_models import one_torch_thread
 from vtmodels.map_loss import value_at_points
 from vtmodels.recipes import RECIPES
-from vtmodels.registry import AffordanceModel, build_tiny
+from vtmodels.registry import AffordanceModel, build_tiny, model_entry
 from vtmodels.train_loop import train_one_epoch
 
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
@@ -70,7 +71,9 @@ def batches(model: AffordanceModel, n: int, seed: int) -> Iterator[dict[str, tor
 def fitted_auroc(name: str) -> float:
     """Test AUROC of tiny ``name`` after :data:`N_STEPS` steps of the fast recipe's model fields
     (batch norm) and Adam at a constant :data:`LR`."""
-    model = build_tiny(name, seed=0, **dict(RECIPES["fast"].model_overrides))
+    fields = {f.name for f in dataclasses.fields(model_entry(name)[1])}
+    recipe = {k: v for k, v in RECIPES["fast"].model_overrides if k in fields}
+    model = build_tiny(name, seed=0, **recipe)
     model = model.to(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=LR)
     device = torch.device("cpu")

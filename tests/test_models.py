@@ -171,6 +171,36 @@ def test_table_term_matches_an_independent_computation(name: str) -> None:
         assert float(build_tiny(name).loss(batch)[0]) == pytest.approx(float(plain), rel=1e-6)
 
 
+def test_label_all_maps_reads_every_decided_map_at_the_point() -> None:
+    """With ``label_all_maps`` the BCE is the mean over the (episode, map) pairs the query's
+    outcome decides, each map read at the query's point; without ``query_labels`` in the batch,
+    or without the field, it is eq. 1's BCE of the queried map alone."""
+    model = build_tiny("agn-t", label_all_maps=True)
+    batch = make_batch(b=3, k=3, seed=6)
+    with torch.no_grad():
+        plain, plain_metrics = model.loss(batch)
+        labels = np.array([[1, -1, -1, -1], [-1, 0, 1, 0], [-1, 1, 0, 0]], dtype=np.float32)
+        batch["query_labels"] = torch.from_numpy(labels)
+        loss, metrics = model.loss(batch)
+        maps = torch.sigmoid(model(batch)["logits"]).double().numpy()  # (B, 4, 88, 88)
+    pts = batch["query_point"].numpy()
+    terms = []
+    for i in range(3):
+        row, col = int(np.floor(pts[i, 1] + 0.5)), int(np.floor(pts[i, 0] + 0.5))
+        for j in range(4):
+            if labels[i, j] >= 0:
+                p = maps[i, j, row, col]
+                terms.append(-(labels[i, j] * np.log(p) + (1 - labels[i, j]) * np.log(1 - p)))
+    assert len(terms) == 7
+    assert metrics["bce"] == pytest.approx(float(np.mean(terms)), rel=1e-5)
+    assert float(loss) - metrics["bce"] == pytest.approx(
+        float(plain) - plain_metrics["bce"], rel=1e-5
+    )  # the attention term is unchanged
+    with torch.no_grad():
+        eq1 = build_tiny("agn-t").loss(batch)[1]["bce"]
+    assert eq1 == pytest.approx(plain_metrics["bce"], rel=1e-6)
+
+
 def test_masks_in_the_batch_factory_are_the_papers_disks() -> None:
     b = make_batch(b=1, k=1)
     area = float(b["support_mask"].sum())

@@ -295,6 +295,9 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
     query_angle     float32 []              rad, after flips (``[-pi, pi)``)
     affordance      float32 [4]             one-hot over ``schema.AFFORDANCES``
     label           float32 []              1 success / 0 failure of the query for the affordance
+    query_labels    float32 [4]             the query's label for every affordance its outcome
+                                            decides (its action's, among those asked for), -1
+                                            elsewhere; after flips (cw and ccw swap)
     support_image   float32 [K, 3, H, W]    RGB in [0, 1] with the location disk drawn in green
                                             (success) or red (failure), after flips
     support_mask    float32 [K, H, W]       exploration mask in {0, 1}, after flips
@@ -370,6 +373,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
 
         self.fixed = episodes is not None
         self._allowed = np.asarray(_affordance_indices(ds, affordances), dtype=np.int64)
+        self._asked = np.isin(np.arange(len(S.AFFORDANCES)), self._allowed)  # (4,) bool
         if episodes is None:
             self._query, self._aff = _episode_pairs(self._labels, list(self._allowed))
             if self._query.size == 0:
@@ -517,6 +521,11 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             "query_angle": np.ascontiguousarray(angles[:, 0]),
             "affordance": self._onehot[np.where(odd, MIRRORED_AFFORDANCE[a], a)],
             "label": self._labels[q, a].astype(np.float32),
+            "query_labels": np.where(
+                self._asked,
+                np.where(odd[:, None], self._labels[q][:, MIRRORED_AFFORDANCE], self._labels[q]),
+                -1,
+            ).astype(np.float32),
             "support_image": support_image,
             "support_mask": support_mask,
             "support_touch": touch,

@@ -193,8 +193,8 @@ from torch import nn
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 from vtdata.touch import MODALITIES, TOUCH_DIM
-from vtmodels.keypoints import KeypointLines, KeypointOffsets, check_keypoints
-from vtmodels.map_loss import Batch, add_table_term, pixel_auroc, point_bce
+from vtmodels.keypoints import KeypointLines, KeypointOffsets, check_keypoints, region_centre
+from vtmodels.map_loss import Batch, add_table_term, decided_bce, pixel_auroc, point_bce
 
 FEATURE_GRID = IMAGE_SIZE // 8  # 88 -> 44 -> 22 -> 11 after three 2x2 max poolings
 QUERY_PATHWAYS = ("spatial", "tiled", "dense")
@@ -223,6 +223,8 @@ class AGNConfig:
     context: int = 0  # residual dilated 3x3 convs on the fused map before the USB
     keypoints: int = 0  # learned keypoints whose offsets the query map gains (vtmodels.keypoints)
     keypoint_lines: int = 0  # signed distances to lines through them, into the dense head
+    keypoint_anchor: float = 0.0  # weight of the term pulling keypoint 0 to the object's centre
+    label_all_maps: bool = False  # with affordance_heads: the outcome labels every map it decides
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
@@ -241,6 +243,10 @@ class AGNConfig:
             )
         check_context(self.context)
         check_keypoints(self.keypoints, self.keypoint_lines, self.query_pathway)
+        if self.keypoint_anchor < 0 or (self.keypoint_anchor and not self.keypoints):
+            raise VtError(
+                f"keypoint_anchor {self.keypoint_anchor}: expected 0, or > 0 with keypoints > 0"
+            )
         if self.feature_dim % self.attention_reduction or self.feature_dim % 4:
             raise VtError(
                 f"feature_dim {self.feature_dim} must be divisible by 4 and by "
@@ -562,8 +568,11 @@ class AGN(nn.Module):
         return None
 
     def forward(self, batch: Batch) -> dict[str, torch.Tensor]:
-        """Returns ``map`` (B, 1, 88, 88) in [0, 1], its ``logit``, and ``attention``
-        (B, K, 88, 88) in [0, 1] (maps and attention in fp32)."""
+        """Returns ``map`` (B, 1, 88, 88) in [0, 1], its ``logit``, every affordance's map's
+        ``logits`` (B, A, 88, 88; A = 1 without ``affordance_heads``), the ``keypoints`` (B, n,
+        2) and ``attention`` (B, K, 88, 88) in [0, 1] (maps and attention in fp32); with
+        ``keypoint_anchor`` and ``query_table`` also ``keypoint_centre`` (B, 2), the object's
+        centre in the keypoints' coordinates."""
         support = batch["support_image"]  # (B, K, 3, 88, 88)
         b, k = support.shape[:2]
 
@@ -571,7 +580,7 @@ class AGN(nn.Module):
         query = self.query_fc(self.query_cnn(batch["query_image"]))  # (B, 64, g, g), g = 44 or 11
         grid = query.shape[-1]
         affordance = tile(self.affordance_mlp(batch["affordance"]), grid)  # (B, 64, g, g)
-        offsets = self.keypoints(query)  # (B, 2n, g, g): each cell's offset from n keypoints
+        offsets, points = self.keypoints.offsets_and_points(query)  # (B, 2n, g, g), (B, n, 2)
         query = self.query_merge(torch.cat([query, affordance, offsets], 1))  # (B, 64, g, g)
 
         # PEB: each support through CNN, attention, fc; fused with its touch vector.
@@ -591,9 +600,10 @@ class AGN(nn.Module):
         else:
             fused = reduce_channels_by_interpolation(fused, self.config.feature_dim)
         fused = self.lines(self.context(fused), offsets)  # (B, 64 + lines, g, g)
-        logit = self.usb(fused).float()  # (B, 1 or A affordances, 88, 88)
+        maps = self.usb(fused).float()  # (B, 1 or A affordances, 88, 88)
+        logit = maps
         if self.config.affordance_heads:  # the queried affordance's map
-            logit = (logit * batch["affordance"].float()[:, :, None, None]).sum(1, keepdim=True)
+            logit = (maps * batch["affordance"].float()[:, :, None, None]).sum(1, keepdim=True)
 
         attention = F.interpolate(
             attention_logits.float(),
@@ -601,11 +611,16 @@ class AGN(nn.Module):
             mode="bilinear",
             align_corners=False,
         )  # (B·K, 1, 88, 88)
-        return {
+        out = {
             "map": torch.sigmoid(logit),
             "logit": logit,
+            "logits": maps,
+            "keypoints": points,
             "attention": torch.sigmoid(attention).reshape(b, k, IMAGE_SIZE, IMAGE_SIZE),
         }
+        if self.config.keypoint_anchor and "query_table" in batch:  # the object's centre
+            out["keypoint_centre"] = region_centre(batch["query_table"], grid)  # (B, 2)
+        return out
 
     def loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         """Paper eq. 1 (module docstring); returns the fp32 loss and its terms as floats."""
@@ -616,12 +631,20 @@ class AGN(nn.Module):
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """The loss and its terms; in eval mode also ``attention_auroc``, the AUROC of the
         attention map's pixels for the exploration mask (:func:`pixel_auroc`, over the batch)."""
-        bce = point_bce(out["logit"], batch)
+        if self.config.label_all_maps and self.config.affordance_heads and "query_labels" in batch:
+            bce = decided_bce(out["logits"], batch)
+        else:
+            bce = point_bce(out["logit"], batch)
         mask = batch["support_mask"].float()  # (B, K, 88, 88)
         attention_mse = ((out["attention"] - mask) ** 2).mean(dim=(2, 3)).sum(1).mean()
         loss = bce + self.config.attention_weight * attention_mse
         metrics = {"bce": bce.item(), "attention_mse": attention_mse.item()}
         loss = add_table_term(loss, metrics, out["logit"], batch, self.config.table_weight)
+        if "keypoint_centre" in out:  # keypoint_anchor, in training (query_table is there)
+            anchor = ((out["keypoints"][:, 0].float() - out["keypoint_centre"]) ** 2).sum(-1)
+            anchor = anchor.mean()
+            metrics["keypoint_anchor"] = anchor.item()
+            loss = loss + self.config.keypoint_anchor * anchor
         metrics["loss"] = loss.item()
         if not self.training:  # evaluation: does the attention map find the exploration disk?
             metrics["attention_auroc"] = pixel_auroc(out["attention"], mask)

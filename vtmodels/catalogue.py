@@ -37,7 +37,8 @@ DESCRIPTIONS: dict[str, str] = {
     "agn-t-interp": "AGN-T with the paper's literal 192 -> 64 linear interpolation along channels",
     "agn-t-onemap": "AGN-T with one map for every affordance (ablation of the per-affordance maps)",
     "agn-t-keypoints": "AGN-T whose dense head also reads each pixel's signed distances to lines"
-    " through 4 learned keypoints (vtmodels.keypoints)",
+    " through 4 learned keypoints, the first pulled to the object's centre in training"
+    " (vtmodels.keypoints)",
     "baseline-spatial": "baseline with the 11x11 query map and the up-sampling block (ablation)",
     "agn-spatial": "AGN with the 11x11 query map and the up-sampling block (ablation)",
     "agn-t-spatial": "AGN-T with the 11x11 query map and the up-sampling block (ablation)",

@@ -50,14 +50,38 @@ class KeypointOffsets(nn.Module):
         return torch.stack([(weights * xs).sum(-1), (weights * ys).sum(-1)], -1)  # (B, n, 2)
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
+        return self.offsets_and_points(features)[0]
+
+    def offsets_and_points(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The offsets (B, 2 n, H, W) of :meth:`forward` and the keypoints (B, n, 2) of
+        :meth:`points`, computed once."""
         b, _, h, w = features.shape
         if self.to_logits is None:
-            return features.new_zeros(b, 0, h, w)
+            return features.new_zeros(b, 0, h, w), features.new_zeros(b, 0, 2)
         xs, ys = _cell_coordinates(h, w, features.device)
         points = self._points(features, xs, ys)  # (B, n, 2)
         dx = xs.view(1, 1, h, w) - points[:, :, 0, None, None]  # (B, n, H, W)
         dy = ys.view(1, 1, h, w) - points[:, :, 1, None, None]
-        return torch.cat([dx, dy], 1).to(features.dtype)
+        return torch.cat([dx, dy], 1).to(features.dtype), points
+
+
+def region_centre(table: torch.Tensor, grid: int) -> torch.Tensor:
+    """The centroid of each image's pixels that are not plain table, (B, 2) as (x, y) in the
+    keypoints' coordinates on a ``grid`` x ``grid`` map: table (B, H, W), 1 on plain table (as
+    ``query_table``, :class:`vtdata.episodes.EpisodeDataset`). Pixel ``c`` of ``W`` lies at cell
+    ``(c + 0.5) grid / W - 0.5``, and cell ``j`` at ``2 j / (grid - 1) - 1``. An image that is all
+    table gives the centre (0, 0)."""
+    region = 1.0 - table.float()  # (B, H, W)
+    h, w = region.shape[-2:]
+
+    def coordinate(n: int) -> torch.Tensor:
+        cell = (torch.arange(n, dtype=torch.float32, device=table.device) + 0.5) * grid / n - 0.5
+        return 2.0 * cell / (grid - 1) - 1.0
+
+    total = region.sum((1, 2)).clamp(min=1.0)
+    x = (region * coordinate(w)[None, None, :]).sum((1, 2)) / total
+    y = (region * coordinate(h)[None, :, None]).sum((1, 2)) / total
+    return torch.stack([x, y], -1)
 
 
 def _cell_coordinates(h: int, w: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
@@ -106,4 +130,11 @@ class KeypointLines(nn.Module):
         return torch.cat([features, z], 1)
 
 
-__all__ = ["MAX_KEYPOINTS", "MAX_LINES", "KeypointLines", "KeypointOffsets", "check_keypoints"]
+__all__ = [
+    "MAX_KEYPOINTS",
+    "MAX_LINES",
+    "KeypointLines",
+    "KeypointOffsets",
+    "check_keypoints",
+    "region_centre",
+]

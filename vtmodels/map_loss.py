@@ -28,6 +28,21 @@ def point_bce(logits: torch.Tensor, batch: Batch) -> torch.Tensor:
     return F.binary_cross_entropy_with_logits(at_point, batch["label"].float())
 
 
+def decided_bce(logits: torch.Tensor, batch: Batch) -> torch.Tensor:
+    """BCE at the query's point of every map whose affordance the query's outcome decides, in
+    fp32: logits (B, A, H, W), one map per affordance, ``batch["query_labels"]`` (B, A) with -1
+    where undecided. The mean over the decided (episode, map) pairs: a push that turned cw is a
+    success of the ``push_cw`` map and a failure of ``push_translate`` and ``push_ccw`` at once."""
+    labels = batch["query_labels"].float()  # (B, A)
+    points = batch["query_point"]
+    at_point = torch.stack(
+        [value_at_points(logits[:, j].float(), points) for j in range(logits.shape[1])], 1
+    )  # (B, A)
+    decided = (labels >= 0).float()
+    bce = F.binary_cross_entropy_with_logits(at_point, labels.clamp(min=0.0), reduction="none")
+    return (bce * decided).sum() / decided.sum().clamp(min=1.0)
+
+
 def pixel_auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
     """AUROC of per-pixel ``scores`` for binary ``labels`` (same shape, any layout): the
     Mann-Whitney statistic ``(R_pos - n_pos (n_pos + 1) / 2) / (n_pos n_neg)`` over ranks with
@@ -74,6 +89,7 @@ __all__ = [
     "TABLE_MARGIN_PX",
     "Batch",
     "add_table_term",
+    "decided_bce",
     "pixel_auroc",
     "point_bce",
     "table_bce",

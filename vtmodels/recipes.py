@@ -98,17 +98,33 @@ class TrainingRecipe:
 #     full width   400: 0.800 / 0.599 / 0.488 / 0.471    800: 0.849 / 0.510 / 0.541 / 0.591
 #
 # so at the same CPU time the narrow network has taken 2.5 times as many steps.
+#
+# Every map a query decides (label_all_maps, vtmodels.agn): eq. 1 reads only the queried
+# affordance's map at the query's point, but a push's outcome labels all three push maps there
+# (a push that turned cw is a failure of translate and ccw). AGN-T on sim-vtgp (seen, fold 0,
+# narrow, fp32, one thread, seed 0, bench/learn.py --train-auroc), grasp / translate / cw / ccw
+# after 400 and 800 steps, test (training episodes):
+#
+#   queried map only  400: 0.845 / 0.655 / 0.793 / 0.725 (0.902 / 0.753 / 0.696 / 0.733)
+#                     800: 0.902 / 0.799 / 0.861 / 0.857 (0.913 / 0.832 / 0.761 / 0.779)
+#   every decided map 400: 0.859 / 0.785 / 0.855 / 0.825 (0.902 / 0.855 / 0.776 / 0.772)
+#                     800: 0.906 / 0.834 / 0.864 / 0.859 (0.908 / 0.879 / 0.804 / 0.817)
+#
+# at the same cost per step (0.75 s): the pushes reach in 400 steps what they reached in 800.
+# The push maps were under-fitting, not over-fitting (on training episodes cw and ccw score
+# below the test figures): they were short of labels.
 _FAST = TrainingRecipe(
     "fast",
     lr=2e-3,
     weight_decay=2e-4,
     schedule="warmup",
     warmup_steps=50,
-    model_overrides=(("norm", "batch"), ("table_weight", 1.0)),
+    model_overrides=(("norm", "batch"), ("table_weight", 1.0), ("label_all_maps", True)),
     description="batch normalisation after every convolution, Adam lr 2e-3 after a 50-step"
-    " linear warm-up, weight decay 2e-4, and the plain table around the object supervised"
-    " as failure (bench/learn.py)",
-    brief="batch norm, Adam 2e-3 after a warm-up, the plain table as failure",
+    " linear warm-up, weight decay 2e-4, the plain table around the object supervised"
+    " as failure, and every map that a query's outcome decides supervised at its point"
+    " (bench/learn.py)",
+    brief="batch norm, Adam 2e-3 after a warm-up, the plain table as failure, every decided map",
 )
 RECIPES: dict[str, TrainingRecipe] = {
     "paper": TrainingRecipe(

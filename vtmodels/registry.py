@@ -31,7 +31,10 @@ MODELS: dict[str, tuple[type[AffordanceModel], ModelConfig]] = {
     ),
     "agn-t-interp": (AGN, AGNConfig(modality="ft+tactile", channel_reduction="interpolate")),
     "agn-t-onemap": (AGN, AGNConfig(modality="ft+tactile", affordance_heads=False)),
-    "agn-t-keypoints": (AGN, AGNConfig(modality="ft+tactile", keypoints=4, keypoint_lines=8)),
+    "agn-t-keypoints": (
+        AGN,
+        AGNConfig(modality="ft+tactile", keypoints=4, keypoint_lines=8, keypoint_anchor=1.0),
+    ),
     "baseline-spatial": (Baseline, BaselineConfig(query_pathway="spatial")),
     "agn-spatial": (AGN, AGNConfig(modality="ft", query_pathway="spatial")),
     "agn-t-spatial": (AGN, AGNConfig(modality="ft+tactile", query_pathway="spatial")),

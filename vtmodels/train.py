@@ -99,10 +99,10 @@ def resolve_model(
     """(canonical name, config, freshly initialised model) for ``cfg``.
 
     The config is the registered one (at its tiny size with ``cfg.tiny``), then the recipe's
-    model fields (but not those ``tiny()`` sets, for a tiny model), then ``cfg``'s own (modality,
-    affordance, ``model_overrides``), which win. The name is the registry name of the config
-    without the recipe's fields: ``agn`` with ``modality="ft+tactile"`` is ``agn-t`` under any
-    recipe.
+    model fields that the model has (but not those ``tiny()`` sets, for a tiny model), then
+    ``cfg``'s own (modality, affordance, ``model_overrides``), which win. The name is the
+    registry name of the config without the recipe's fields: ``agn`` with
+    ``modality="ft+tactile"`` is ``agn-t`` under any recipe.
     """
     cls, registered = model_entry(cfg.model)
     config = registered.tiny() if cfg.tiny else registered
@@ -117,7 +117,9 @@ def resolve_model(
             )
         overrides["affordance"] = cfg.affordances[0]
     name = canonical_name(cfg.model, replace_config(config, overrides))
-    recipe_fields = dict(cfg.training_recipe.model_overrides)
+    recipe_fields = {  # a field the recipe sets where the model has it (a baseline has one map)
+        k: v for k, v in cfg.training_recipe.model_overrides if hasattr(config, k)
+    }
     if cfg.tiny:  # a tiny model keeps the fields tiny() sets (its widths) under any recipe
         recipe_fields = {
             k: v for k, v in recipe_fields.items() if getattr(config, k) == getattr(registered, k)
