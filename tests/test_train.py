@@ -21,6 +21,7 @@ from vtdata.sim import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels, write_dataset
 from vtdata.touch import TouchStats
+from vtmodels.agn import AGNConfig
 from vtmodels.checkpoint import epoch_folders, load_checkpoint
 from vtmodels.predict import predict_batches, predict_maps
 from vtmodels.train import resolve_model, train, train_from_files
@@ -85,6 +86,18 @@ def test_narrow_recipe_halves_the_widths_but_a_tiny_model_keeps_its_own() -> Non
     assert (full.conv_channels, full.feature_dim) == ((16, 32), 64)
     _, tiny, _ = resolve_model(tiny_cfg(recipe="narrow"))
     assert (tiny.conv_channels, tiny.feature_dim, tiny.norm) == ((4, 8), 16, "batch")
+
+
+def test_recipe_fields_apply_where_the_model_has_them() -> None:
+    """The fast recipes supervise every decided map of an AGN; the baseline (one affordance, one
+    map) has no such field and is built without it; the paper recipe keeps eq. 1."""
+    _, agn, _ = resolve_model(tiny_cfg(recipe="narrow"))
+    assert isinstance(agn, AGNConfig) and agn.label_all_maps is True
+    _, paper, _ = resolve_model(tiny_cfg(recipe="paper"))
+    assert isinstance(paper, AGNConfig) and paper.label_all_maps is False
+    assert paper.norm == "none"
+    _, base, _ = resolve_model(tiny_cfg(model="baseline", recipe="narrow", affordances=("grasp",)))
+    assert not hasattr(base, "label_all_maps") and base.table_weight == 1.0
 
 
 def test_tiny_agn_t_loss_falls_on_a_tiny_sim_dataset() -> None:

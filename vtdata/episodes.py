@@ -51,10 +51,9 @@ fingers, of which the dataset records one. Episodes whose touch vector holds tac
 (modalities ``tactile`` and ``ft+tactile``) are therefore never flipped. With ``turns=True``
 push episodes, tactile ones included, are also turned (:func:`vtdata.flips.turn_episodes`).
 
-The :class:`EpisodeDataset` holds the part's images as float32 ``[n, 3, H, W]`` in ``[0, 1]``,
-disks, masks, labels and standardised touch in memory (numpy), computed once; an episode is a few
-vectorised array operations. It is safe with several DataLoader workers (:func:`episode_loader`):
-workers only read these arrays and draw no random numbers of their own.
+The :class:`EpisodeDataset` holds the part's images (float32 ``[n, 3, H, W]`` in ``[0, 1]``),
+disks, masks, labels and standardised touch in memory, computed once; an episode is a few array
+operations. Safe with several DataLoader workers (:func:`episode_loader`), which only read them.
 """
 
 from __future__ import annotations
@@ -295,9 +294,8 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
     query_angle     float32 []              rad, after flips (``[-pi, pi)``)
     affordance      float32 [4]             one-hot over ``schema.AFFORDANCES``
     label           float32 []              1 success / 0 failure of the query for the affordance
-    query_labels    float32 [4]             the query's label for every affordance its outcome
-                                            decides (its action's, among those asked for), -1
-                                            elsewhere; after flips (cw and ccw swap)
+    query_labels    float32 [4]             the query's label for each asked affordance of its
+                                            action (-1 for the others), after flips
     support_image   float32 [K, 3, H, W]    RGB in [0, 1] with the location disk drawn in green
                                             (success) or red (failure), after flips
     support_mask    float32 [K, H, W]       exploration mask in {0, 1}, after flips
@@ -508,6 +506,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         grasp = np.concatenate([self._grasp[q][:, None], self._grasp[s]], axis=1)  # (B, 1+K)
         turned, angles = onto_axis(angles, grasp, self._axis)
         odd = flip_h ^ flip_v  # the scene is mirrored: cw <-> ccw, F/T mirrored
+        shown = np.where(odd[:, None], self._labels[q][:, MIRRORED_AFFORDANCE], self._labels[q])
         touch = self._touch[s]  # (B, K, D), a copy
         if self.modality == "ft" and (odd.any() or turned.any()):
             mean, std = self._stats.mean, self._stats.std
@@ -521,11 +520,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             "query_angle": np.ascontiguousarray(angles[:, 0]),
             "affordance": self._onehot[np.where(odd, MIRRORED_AFFORDANCE[a], a)],
             "label": self._labels[q, a].astype(np.float32),
-            "query_labels": np.where(
-                self._asked,
-                np.where(odd[:, None], self._labels[q][:, MIRRORED_AFFORDANCE], self._labels[q]),
-                -1,
-            ).astype(np.float32),
+            "query_labels": np.where(self._asked, shown, -1).astype(np.float32),
             "support_image": support_image,
             "support_mask": support_mask,
             "support_touch": touch,

@@ -155,27 +155,18 @@ entry in :mod:`vtmodels.registry`):
   after 1200 steps, no context 0.839 / 0.656 / 0.638 / 0.558; two, seed 0 0.854 / 0.715 / 0.851 /
   0.802 and seed 1 0.863 / 0.657 / 0.490 / 0.579; three 0.881 / 0.670 / 0.623 / 0.592. Two seeds
   of the same network differ more than the settings do, so the default stays without it.
-* **Keypoints and lines** (``keypoints``, ``keypoint_lines``; default 0, none). A push's label
-  at a pixel is the sign of the pixel's offset from a line through the centre of mass along the
-  face's normal: a product of where the whole object lies and which face the pixel is on.
-  ``keypoints = n`` gives the query map each cell's offsets from ``n`` learned image points (a
-  spatial soft-argmax, :class:`vtmodels.keypoints.KeypointOffsets`), and ``keypoint_lines = m``
-  adds to the dense head's input ``m`` products of those offsets with coefficients read from the
-  cell's features (:class:`vtmodels.keypoints.KeypointLines`), so the head need not learn to
-  multiply. Measured on sim-vtgp (AGN-T, seen, fold 0, narrow recipe, fp32, one thread,
-  ``bench/learn.py --models agn-t --set keypoints=4 --set keypoint_lines=8``), grasp / translate
-  / cw / ccw after 400 steps, seed 0 0.881 / 0.683 / 0.809 / 0.789, seed 1 0.882 / 0.630 / 0.803 /
-  0.729 (without: 0.845 / 0.655 / 0.793 / 0.725 and 0.881 / 0.542 / 0.786 / 0.773); after 800
-  steps 0.857 / 0.830 / 0.861 / 0.835 and 0.866 / 0.759 / 0.843 / 0.826 (without: 0.902 / 0.799 /
-  0.861 / 0.857 and 0.888 / 0.779 / 0.861 / 0.827). Offsets alone (``keypoints=4``) after 400:
-  0.881 / 0.623 / 0.716 / 0.680 and 0.857 / 0.545 / 0.835 / 0.778. The pushes gain a little at
-  400 steps and nothing at 800, the grasp loses at 800. On held-out objects they help more:
-  ``vt eval --models agn-t-keypoints --settings unseen --folds 5 --budget cpu`` gives 0.857 /
-  0.623 / 0.784 / 0.806 (fold sd 0.086 / 0.083 / 0.020 / 0.050) against the default's 0.860 /
-  0.564 / 0.739 / 0.744 (0.106 / 0.118 / 0.076 / 0.095), still below ``centroid`` (0.469 / 0.854
-  / 0.892 / 0.897). On the five seen folds 0.916 / 0.702 / 0.797 / 0.810 against 0.911 / 0.679
-  / 0.791 / 0.781, inside one fold sd. Not the default yet (registry entry ``agn-t-keypoints``,
-  4 and 8): the tables measured with the default have not been measured again with it.
+* **Keypoints and lines** (``keypoints``, ``keypoint_lines``, ``keypoint_anchor``; default 0,
+  none). A push's label at a pixel is the sign of the pixel's offset from a line through the
+  centre of mass along the face's normal: a product of where the whole object lies and which
+  face the pixel is on. ``keypoints = n`` gives the query map each cell's offsets from ``n``
+  learned image points, ``keypoint_lines = m`` the dense head ``m`` signed distances to lines
+  through them, and ``keypoint_anchor`` pulls the first point to the object's centre in
+  training (:mod:`vtmodels.keypoints`, where they are measured; ``agn-t-keypoints``).
+* **Every decided map** (``label_all_maps``; off, eq. 1 exactly, unless a recipe sets it, as
+  the CPU recipes do). Eq. 1 reads the queried map at the query's point, yet one push's outcome
+  labels all three push maps there (a push that turned cw failed to translate and to turn ccw).
+  With one map per affordance the BCE is then the mean over every map the outcome decides
+  (:func:`vtmodels.map_loss.decided_bce`; measured in :mod:`vtmodels.recipes`).
 * **Initialisation.** Not given; He (Kaiming) uniform weights for ReLU and zero biases, drawn
   from an explicit ``torch.Generator`` (:func:`init_parameters`).
 * **The query's point** is the nearest pixel, ``(round(y), round(x))`` clamped into the image,

@@ -14,7 +14,31 @@ returns each cell's offset from each keypoint, ``(x_j - kx_k, y_i - ky_k)``: ``2
 the map's per-cell layers can read, so that "on this side of the object's centre" is a linear
 function of a channel instead of a rule learnt separately at every place. Flipping the image
 flips the logits, the keypoints and the offsets with it, so the flip augmentation stays a
-symmetry.
+symmetry. ``AGNConfig.keypoint_anchor = w`` adds to the training loss ``w`` times the squared
+distance of the first keypoint from the centre of the query image's non-table pixels
+(:func:`region_centre`; the plain-table mask the fast recipes' table term reads, so the term is
+off without it), so that one point is the object's centre from the start.
+
+Measured on sim-vtgp (AGN-T, seen, fold 0, narrow recipe, fp32, one thread, ``bench/learn.py
+--models agn-t --set keypoints=4 --set keypoint_lines=8``), grasp / translate / cw / ccw. With
+eq. 1's loss (the queried map only), after 400 steps seed 0 0.881 / 0.683 / 0.809 / 0.789, seed
+1 0.882 / 0.630 / 0.803 / 0.729 (without keypoints: 0.845 / 0.655 / 0.793 / 0.725 and 0.881 /
+0.542 / 0.786 / 0.773); after 800 steps 0.857 / 0.830 / 0.861 / 0.835 and 0.866 / 0.759 / 0.843
+/ 0.826 (without: 0.902 / 0.799 / 0.861 / 0.857 and 0.888 / 0.779 / 0.861 / 0.827); offsets
+alone (``keypoints=4``) after 400: 0.881 / 0.623 / 0.716 / 0.680 and 0.857 / 0.545 / 0.835 /
+0.778. The pushes gained a little at 400 steps and nothing at 800. ``vt eval --models
+agn-t-keypoints --folds 5 --budget cpu`` with that loss: unseen 0.857 / 0.623 / 0.784 / 0.806
+(fold sd 0.086 / 0.083 / 0.020 / 0.050) against AGN-T's 0.860 / 0.564 / 0.739 / 0.744; seen
+0.916 / 0.702 / 0.797 / 0.810 against 0.911 / 0.679 / 0.791 / 0.781.
+
+With every decided map supervised (``label_all_maps``, the fast recipes), after 400 steps, seed
+0 / seed 1: without keypoints 0.859 / 0.785 / 0.855 / 0.825 and 0.862 / 0.682 / 0.855 / 0.812;
+keypoints and lines 0.859 / 0.735 / 0.854 / 0.841 (seed 0); keypoints, lines and the anchor
+(``keypoint_anchor=1``, the ``agn-t-keypoints`` entry) 0.850 / 0.846 / 0.863 / 0.851 and 0.896 /
+0.740 / 0.830 / 0.796 (with eq. 1's loss, seed 0: 0.878 / 0.697 / 0.860 / 0.804). Replacing
+the first keypoint by the true region centre, at test time too
+(a diagnostic, not kept), gave 0.871 / 0.654 / 0.834 / 0.782 (seed 0, queried map only):
+knowing where the object's centre is does not by itself make the push maps.
 """
 
 from __future__ import annotations
