@@ -14,7 +14,6 @@ sklearn on a held-out batch.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterator
 
 import numpy as np
@@ -24,8 +23,9 @@ from sklearn.metrics import roc_auc_score
 
 from tests.test_models import one_torch_thread
 from vtmodels.map_loss import value_at_points
-from vtmodels.recipes import RECIPES
-from vtmodels.registry import AffordanceModel, build_tiny, model_entry
+from vtmodels.registry import AffordanceModel
+from vtmodels.train import resolve_model
+from vtmodels.train_config import TrainConfig
 from vtmodels.train_loop import train_one_epoch
 
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
@@ -71,9 +71,7 @@ def batches(model: AffordanceModel, n: int, seed: int) -> Iterator[dict[str, tor
 def fitted_auroc(name: str) -> float:
     """Test AUROC of tiny ``name`` after :data:`N_STEPS` steps of the fast recipe's model fields
     (batch norm) and Adam at a constant :data:`LR`."""
-    fields = {f.name for f in dataclasses.fields(model_entry(name)[1])}
-    recipe = {k: v for k, v in RECIPES["fast"].model_overrides if k in fields}
-    model = build_tiny(name, seed=0, **recipe)
+    model = resolve_model(TrainConfig(model=name, recipe="fast", tiny=True, seed=0))[2]
     model = model.to(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=LR)
     device = torch.device("cpu")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -24,6 +25,8 @@ from vtdata.touch import TouchStats
 from vtmodels.agn import AGNConfig
 from vtmodels.checkpoint import epoch_folders, load_checkpoint
 from vtmodels.predict import predict_batches, predict_maps
+from vtmodels.recipes import RECIPES
+from vtmodels.registry import MODELS
 from vtmodels.train import resolve_model, train, train_from_files
 from vtmodels.train_config import TrainConfig
 from vtmodels.train_loop import evaluate_loss, train_one_epoch
@@ -98,6 +101,15 @@ def test_recipe_fields_apply_where_the_model_has_them() -> None:
     assert paper.norm == "none"
     _, base, _ = resolve_model(tiny_cfg(model="baseline", recipe="narrow", affordances=("grasp",)))
     assert not hasattr(base, "label_all_maps") and base.table_weight == 1.0
+
+
+def test_every_recipe_field_is_a_field_of_some_model() -> None:
+    """resolve_model skips a recipe field the model lacks; a misspelt one would be skipped by
+    every model, so each must name a field of at least one registered config."""
+    fields = {f.name for _, config in MODELS.values() for f in dataclasses.fields(config)}
+    for recipe in RECIPES.values():
+        for name, _ in recipe.model_overrides:
+            assert name in fields, (recipe.name, name)
 
 
 def test_tiny_agn_t_loss_falls_on_a_tiny_sim_dataset() -> None:
