@@ -233,11 +233,9 @@ class AGNConfig:
                 "padding 2: use 6 (output_padding 0) or 5 (output_padding 1)"
             )
         check_context(self.context)
-        check_keypoints(self.keypoints, self.keypoint_lines, self.query_pathway)
-        if self.keypoint_anchor < 0 or (self.keypoint_anchor and not self.keypoints):
-            raise VtError(
-                f"keypoint_anchor {self.keypoint_anchor}: expected 0, or > 0 with keypoints > 0"
-            )
+        check_keypoints(
+            self.keypoints, self.keypoint_lines, self.query_pathway, self.keypoint_anchor
+        )
         if self.feature_dim % self.attention_reduction or self.feature_dim % 4:
             raise VtError(
                 f"feature_dim {self.feature_dim} must be divisible by 4 and by "

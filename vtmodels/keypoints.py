@@ -115,8 +115,9 @@ def _cell_coordinates(h: int, w: int, device: torch.device) -> tuple[torch.Tenso
     return x.repeat(h), y.repeat_interleave(w)
 
 
-def check_keypoints(n: int, lines: int = 0, pathway: str = "dense") -> None:
-    """``n`` keypoints and ``lines`` lines through them are a valid config for ``pathway``."""
+def check_keypoints(n: int, lines: int = 0, pathway: str = "dense", anchor: float = 0.0) -> None:
+    """``n`` keypoints, ``lines`` lines through them and the ``anchor`` weight of the first are a
+    valid config for ``pathway``."""
     if not 0 <= n <= MAX_KEYPOINTS:
         raise VtError(f"keypoints {n}: expected 0 to {MAX_KEYPOINTS}")
     if not 0 <= lines <= MAX_LINES:
@@ -126,6 +127,8 @@ def check_keypoints(n: int, lines: int = 0, pathway: str = "dense") -> None:
             f"keypoint_lines {lines} needs keypoints > 0 and the dense query pathway (got "
             f"keypoints {n}, query_pathway {pathway!r})"
         )
+    if anchor < 0 or (anchor and not n):
+        raise VtError(f"keypoint_anchor {anchor}: expected 0, or > 0 with keypoints > 0")
 
 
 class KeypointLines(nn.Module):
