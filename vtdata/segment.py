@@ -23,7 +23,7 @@ def object_mask(image: np.ndarray) -> np.ndarray:
     img = np.asarray(image, dtype=np.float64)
     border = np.concatenate([img[0], img[-1], img[:, 0], img[:, -1]])
     table = np.median(border, axis=0)
-    unit = table / max(np.linalg.norm(table), 1e-9)
+    unit = table / max(float(np.linalg.norm(table)), 1e-9)
     along = img @ unit  # brightness along the table colour
     chroma = np.linalg.norm(img - along[..., None] * unit, axis=-1)
     ratio = along / max(float(np.linalg.norm(table)), 1e-9)

@@ -254,7 +254,9 @@ class _Recording:
                 if after.size:
                     fade = 1.0 - _smoothstep((tac_t[after] - t_end) / (RETREAT_S * NS))
                     level[after] = key_counts[2] * fade[:, None]
-                noise = rng.integers(-TACTILE_NOISE_COUNTS, TACTILE_NOISE_COUNTS + 1, level.shape)
+                noise = np.asarray(
+                    rng.integers(-TACTILE_NOISE_COUNTS, TACTILE_NOISE_COUNTS + 1, level.shape)
+                )
                 pre_idx = np.flatnonzero((tac_t >= t_contact - pre_ns) & (tac_t < t_contact))
                 noise[pre_idx] = _zero_mean_integer_noise(rng, pre_idx.size, S.TACTILE_DIM)
                 noise[keys] = 0
