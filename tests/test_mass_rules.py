@@ -3,31 +3,21 @@ sides of push lines, against the simulator's true CoM and a hand-computed moment
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-from types import ModuleType, SimpleNamespace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from tests.bench_support import load_bench
 from vtdata import schema as S
 from vtdata.sim.grasp import MODE_STABLE
 from vtdata.sim.simulate import simulate
 from vtdata.sim.simulator import Simulator, TrialNoise
 
 
-def load_bench() -> ModuleType:
-    path = Path(__file__).resolve().parents[1] / "bench" / "mass_rules.py"
-    spec = importlib.util.spec_from_file_location("mass_rules", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.mark.parametrize("profile", ["sim-ycbusr", "sim-vtgp"])
 def test_a_lifted_grasp_measures_the_true_centre_of_mass(profile: str) -> None:
-    mr = load_bench()
+    mr = load_bench("mass_rules")
     ds = simulate(profile, seed=0, scale=0.05)
     sim = Simulator.from_dataset(ds)
     m_per_px = sim.profile.camera.m_per_px
@@ -58,7 +48,7 @@ def test_a_lifted_grasp_measures_the_true_centre_of_mass(profile: str) -> None:
 
 
 def test_push_sides_locate_the_centre_of_mass() -> None:
-    mr = load_bench()
+    mr = load_bench("mass_rules")
     rng = np.random.default_rng(3)
     m_per_px, n = 0.0025, 80
     com = np.array([0.006, -0.004])  # object frame, m

@@ -5,27 +5,16 @@ average formed by hand."""
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 
+from tests.bench_support import load_bench
 from vtdata.sim.simulate import simulate
 from vtdata.sim.simulator import Simulator
 
 
-def load_bench() -> ModuleType:
-    path = Path(__file__).resolve().parents[1] / "bench" / "symmetry.py"
-    spec = importlib.util.spec_from_file_location("symmetry", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_taught_oracle_weights_the_training_configurations_by_their_counts() -> None:
-    sym = load_bench()
+    sym = load_bench("symmetry")
     ds = simulate("sim-vtgp", seed=0, scale=0.05)
     sim = Simulator.from_dataset(ds)
     obj = ds.config_object[ds.config]
