@@ -39,6 +39,13 @@ keypoints and lines 0.859 / 0.735 / 0.854 / 0.841 (seed 0); keypoints, lines and
 the first keypoint by the true region centre, at test time too
 (a diagnostic, not kept), gave 0.871 / 0.654 / 0.834 / 0.782 (seed 0, queried map only):
 knowing where the object's centre is does not by itself make the push maps.
+
+``vt eval vtgp.h5 --models agn-t-keypoints --settings seen,unseen --folds 5 --budget cpu --jobs
+2`` of the entry as it is (every decided map supervised, the anchor on), mean ± fold sd: seen
+0.905 ± 0.033 / 0.792 ± 0.051 / 0.839 ± 0.057 / 0.846 ± 0.065 against AGN-T's 0.905 / 0.751 /
+0.832 / 0.840, unseen 0.848 ± 0.043 / 0.700 ± 0.042 / 0.831 ± 0.051 / 0.826 ± 0.048 against
+0.815 / 0.631 / 0.791 / 0.798 (``centroid`` 0.847 / 0.888 / 0.891 seen and 0.854 / 0.892 /
+0.897 unseen on the pushes).
 """
 
 from __future__ import annotations
