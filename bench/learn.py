@@ -4,7 +4,7 @@
         [--models baseline,agn,agn-t] [--settings seen,unseen] [--fold 0] [--recipe fast]
         [--steps 450] [--eval-every 150] [--precision auto] [--threads 1] [--png learn.png]
         [--lr X] [--warmup N] [--set field=value ...] [--json curve.json] [--train-auroc]
-        [--seed 0]
+        [--seed 0] [--within [--objects L,T] [--within-seed 123]] [--probe-supports]
 
 For each simulated dataset (built in memory from its profile, seed 0), setting and model, it
 trains on fold 0's training part (the 5-fold split of seed 0; fresh supports and flips every
@@ -25,6 +25,14 @@ this script. After each dataset and setting the reference scorers of :mod:`vtmod
 ``--png`` (one panel per dataset and setting, mean AUROC over the model's affordances against
 CPU-seconds, the baseline's being grasp alone; the references' mean over every affordance as
 dashed lines).
+
+``--within`` trains and tests on the *same* configurations instead of a fold: a random fifth of
+each configuration's samples (``numpy.random.default_rng(--within-seed)``, configurations in
+index order) is the test part, the rest the training part, both settings alike; ``--objects``
+keeps only the named objects' samples. Look-alike configurations of one object are then told
+apart by the supports alone, so it asks whether a model's support pathway can carry that at all.
+``--probe-supports`` also scores, at every evaluation, the test episodes with every support's
+label inverted (``bench/supports.py``'s ``inverted``), printed on the line below as ``inverted``.
 """
 
 from __future__ import annotations
@@ -39,6 +47,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from supports import ProbedEpisodes  # bench/supports.py, beside this script
 
 from vtdata.episodes import EpisodeDataset, episode_loader, make_eval_episodes
 from vtdata.schema import AFFORDANCES
@@ -98,13 +107,42 @@ def test_auroc(model: torch.nn.Module, data: EpisodeDataset, precision: str) -> 
     }
 
 
+def within_configurations(
+    ds: Dataset, objects: list[str] | None, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(train, test) sample indices of ``--within`` (module docstring)."""
+    keep = np.ones(ds.n_samples, dtype=bool)
+    if objects is not None:
+        unknown = sorted(set(objects) - set(ds.object_names))
+        if unknown:
+            raise SystemExit(f"--objects: {unknown} not among {ds.object_names}")
+        wanted = [ds.object_names.index(o) for o in objects]
+        keep = np.isin(ds.config_object[ds.config], wanted)
+    rng = np.random.default_rng(seed)
+    test = np.zeros(ds.n_samples, dtype=bool)
+    for c in np.unique(ds.config[keep]):
+        members = np.flatnonzero(ds.config == c)
+        test[rng.choice(members, size=members.size // 5, replace=False)] = True
+    return np.flatnonzero(keep & ~test), np.flatnonzero(keep & test)
+
+
+def parts(ds: Dataset, setting: str, args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
+    """(train, test) sample indices: fold ``args.fold`` of ``setting``, or ``--within``."""
+    if args.within:
+        return within_configurations(ds, args.objects, args.within_seed)
+    splits = splits_from_dict(make_splits(ds, n_folds=5, seed=FOLD_SEED))
+    return (
+        splits.sample_index(ds, setting, args.fold, "train"),
+        splits.sample_index(ds, setting, args.fold, "test"),
+    )
+
+
 def run_curve(
     ds: Dataset, profile: str, setting: str, model_name: str, args: argparse.Namespace
 ) -> list[dict[str, Any]]:
-    """Train one model on fold ``args.fold`` of ``setting`` and return its curve points."""
-    splits = splits_from_dict(make_splits(ds, n_folds=5, seed=FOLD_SEED))
-    train_index = splits.sample_index(ds, setting, args.fold, "train")
-    test_index = splits.sample_index(ds, setting, args.fold, "test")
+    """Train one model on fold ``args.fold`` of ``setting`` (or ``--within``) and return its
+    curve points."""
+    train_index, test_index = parts(ds, setting, args)
     cfg = TrainConfig(
         model=model_name,
         setting=setting,
@@ -135,7 +173,7 @@ def run_curve(
         turns=not args.no_augment and not args.no_turns,
     )
     episodes = make_eval_episodes(ds, test_index, k=K, affordances=affordances, seed=0)
-    test_set = EpisodeDataset(
+    test_set = ProbedEpisodes(
         ds, test_index, k=K, modality=config.modality, stats=stats, episodes=episodes
     )
     train_check = None
@@ -191,6 +229,10 @@ def run_curve(
         }
         if train_check is not None:
             point["train_per_affordance"] = test_auroc(model, train_check, args.precision)
+        if args.probe_supports:
+            test_set.mode = "inverted"
+            point["inverted_per_affordance"] = test_auroc(model, test_set, args.precision)
+            test_set.mode = "recorded"
         points.append(point)
         print(format_point(point), flush=True)
     return points
@@ -214,18 +256,23 @@ def format_point(p: dict[str, Any]) -> str:
             + "  ".join(f"{a} {v:.3f}" for a, v in p["train_per_affordance"].items())
             + ")"
         )
-    return (
+    line = (
         f"{p['dataset']:10s} {p['setting']:6s} {p['model']:14s} step {p['step']:5d}"
         f"  cpu {p['cpu_s']:7.1f} s  {p['s_per_step']:.3f} s/step  auroc {p['auroc']:.3f}"
         f"  ({per}){att}"
     )
+    if "inverted_per_affordance" in p:
+        inv = "  ".join(f"{a} {v:.3f}" for a, v in p["inverted_per_affordance"].items())
+        line += f"\n{'':54s}inverted ({inv})"
+    return line
 
 
-def reference_rows(ds: Dataset, profile: str, setting: str, fold: int) -> list[dict[str, Any]]:
+def reference_rows(
+    ds: Dataset, profile: str, setting: str, args: argparse.Namespace
+) -> list[dict[str, Any]]:
     """The reference scorers' (:mod:`vtmodels.reference`) test AUROC per affordance on the same
     episodes as the models."""
-    splits = splits_from_dict(make_splits(ds, n_folds=5, seed=FOLD_SEED))
-    test_index = splits.sample_index(ds, setting, fold, "test")
+    test_index = parts(ds, setting, args)[1]
     episodes = make_eval_episodes(ds, test_index, k=K, seed=0).episodes
     queries = np.array([e["query"] for e in episodes])
     affordance = np.array([e["affordance"] for e in episodes])
@@ -242,7 +289,7 @@ def reference_rows(ds: Dataset, profile: str, setting: str, fold: int) -> list[d
     return rows
 
 
-def plot(points: list[dict[str, Any]], refs: list[dict[str, Any]], path: Path) -> None:
+def plot(points: list[dict[str, Any]], refs: list[dict[str, Any]], path: Path, part: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -267,7 +314,7 @@ def plot(points: list[dict[str, Any]], refs: list[dict[str, Any]], path: Path) -
                     color="grey",
                     va="bottom",
                 )
-        ax.set_title(f"{dataset} {setting}, fold 0")
+        ax.set_title(f"{dataset} {setting}, {part}")
         ax.set_xlabel("training CPU-seconds")
         ax.set_ylabel("test AUROC (mean over affordances)")
         ax.grid(alpha=0.3)
@@ -302,6 +349,10 @@ def main() -> None:
     p.add_argument("--no-turns", action="store_true", help="flips only: no quarter turns")
     p.add_argument("--affordance", action="append", dest="affordances", help="train on these only")
     p.add_argument("--train-auroc", action="store_true", help="also score 1000 training episodes")
+    p.add_argument("--within", action="store_true", help="same configurations, a fifth held out")
+    p.add_argument("--objects", type=lambda s: s.split(","), help="with --within: only these")
+    p.add_argument("--within-seed", type=int, default=123, help="draws --within's test part")
+    p.add_argument("--probe-supports", action="store_true", help="also score inverted supports")
     p.add_argument("--png", type=Path, default=Path("learn.png"))
     p.add_argument("--json", type=Path, default=None, help="also write the curve points here")
     args = p.parse_args()
@@ -323,11 +374,12 @@ def main() -> None:
             for model in args.models.split(","):
                 points += run_curve(ds, profile, setting, model, args)
             # The reference rows (chance / centroid / oracle), on the same test episodes.
-            for r in reference_rows(ds, profile, setting, args.fold):
+            for r in reference_rows(ds, profile, setting, args):
                 refs.append(r)
                 per = "  ".join(f"{a} {v:.3f}" for a, v in r["per_affordance"].items())
                 print(f"{profile:10s} {setting:6s} {r['model']:14s} reference  ({per})")
-    plot(points, refs, args.png)
+    part = "same configurations" if args.within else f"fold {args.fold}"
+    plot(points, refs, args.png, part)
     print(f"wrote {args.png}")
     if args.json is not None:
         args.json.write_text(json.dumps({"points": points, "references": refs}, indent=1))
