@@ -32,7 +32,10 @@ index order) is the test part, the rest the training part, both settings alike; 
 keeps only the named objects' samples. Look-alike configurations of one object are then told
 apart by the supports alone, so it asks whether a model's support pathway can carry that at all.
 ``--probe-supports`` also scores, at every evaluation, the test episodes with every support's
-label inverted (``bench/supports.py``'s ``inverted``), printed on the line below as ``inverted``.
+label inverted and with no supports (``bench/supports.py``'s ``inverted`` and ``no supports``),
+printed on the lines below. Inverting the labels shows whether a map reads the outcomes;
+removing the supports also shows whether it reads anything else of them (the touch that tells a
+configuration apart).
 """
 
 from __future__ import annotations
@@ -65,6 +68,7 @@ from vtmodels.train_config import TrainConfig
 from vtmodels.train_loop import autocast, is_channels_last, to_device, train_one_epoch
 
 K = 5
+PROBES = ("inverted", "no supports")  # --probe-supports: bench/supports.py's modes
 FOLD_SEED = 0
 
 
@@ -230,8 +234,9 @@ def run_curve(
         if train_check is not None:
             point["train_per_affordance"] = test_auroc(model, train_check, args.precision)
         if args.probe_supports:
-            test_set.mode = "inverted"
-            point["inverted_per_affordance"] = test_auroc(model, test_set, args.precision)
+            for mode in PROBES:
+                test_set.mode = mode
+                point[f"{mode}_per_affordance"] = test_auroc(model, test_set, args.precision)
             test_set.mode = "recorded"
         points.append(point)
         print(format_point(point), flush=True)
@@ -261,9 +266,10 @@ def format_point(p: dict[str, Any]) -> str:
         f"  cpu {p['cpu_s']:7.1f} s  {p['s_per_step']:.3f} s/step  auroc {p['auroc']:.3f}"
         f"  ({per}){att}"
     )
-    if "inverted_per_affordance" in p:
-        inv = "  ".join(f"{a} {v:.3f}" for a, v in p["inverted_per_affordance"].items())
-        line += f"\n{'':54s}inverted ({inv})"
+    for mode in PROBES:
+        if f"{mode}_per_affordance" in p:
+            per = "  ".join(f"{a} {v:.3f}" for a, v in p[f"{mode}_per_affordance"].items())
+            line += f"\n{'':54s}{mode} ({per})"
     return line
 
 
