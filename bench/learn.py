@@ -252,24 +252,23 @@ def run_label(name: str, overrides: dict[str, Any]) -> str:
     return f"{name}[{','.join(shown)}]"
 
 
+def per_text(per: dict[str, float]) -> str:
+    """``affordance auroc`` pairs, two spaces apart."""
+    return "  ".join(f"{a} {v:.3f}" for a, v in per.items())
+
+
 def format_point(p: dict[str, Any]) -> str:
-    per = "  ".join(f"{a} {v:.3f}" for a, v in p["per_affordance"].items())
     att = "" if np.isnan(p["attention_auroc"]) else f"  attention {p['attention_auroc']:.3f}"
     if "train_per_affordance" in p:
-        att += (
-            "  train ("
-            + "  ".join(f"{a} {v:.3f}" for a, v in p["train_per_affordance"].items())
-            + ")"
-        )
+        att += f"  train ({per_text(p['train_per_affordance'])})"
     line = (
         f"{p['dataset']:10s} {p['setting']:6s} {p['model']:14s} step {p['step']:5d}"
         f"  cpu {p['cpu_s']:7.1f} s  {p['s_per_step']:.3f} s/step  auroc {p['auroc']:.3f}"
-        f"  ({per}){att}"
+        f"  ({per_text(p['per_affordance'])}){att}"
     )
     for mode in PROBES:
         if f"{mode}_per_affordance" in p:
-            per = "  ".join(f"{a} {v:.3f}" for a, v in p[f"{mode}_per_affordance"].items())
-            line += f"\n{'':54s}{mode} ({per})"
+            line += f"\n{'':54s}{mode} ({per_text(p[f'{mode}_per_affordance'])})"
     return line
 
 
@@ -358,10 +357,12 @@ def main() -> None:
     p.add_argument("--within", action="store_true", help="same configurations, a fifth held out")
     p.add_argument("--objects", type=lambda s: s.split(","), help="with --within: only these")
     p.add_argument("--within-seed", type=int, default=123, help="draws --within's test part")
-    p.add_argument("--probe-supports", action="store_true", help="also score inverted supports")
+    p.add_argument("--probe-supports", action="store_true", help="score inverted, no supports")
     p.add_argument("--png", type=Path, default=Path("learn.png"))
     p.add_argument("--json", type=Path, default=None, help="also write the curve points here")
     args = p.parse_args()
+    if args.objects is not None and not args.within:
+        p.error("--objects needs --within")
     args.overrides = dict((k, parse_value(v)) for k, v in (item.split("=", 1) for item in args.set))
     torch.set_num_threads(args.threads)
     if args.precision == "auto":
@@ -382,8 +383,10 @@ def main() -> None:
             # The reference rows (chance / centroid / oracle), on the same test episodes.
             for r in reference_rows(ds, profile, setting, args):
                 refs.append(r)
-                per = "  ".join(f"{a} {v:.3f}" for a, v in r["per_affordance"].items())
-                print(f"{profile:10s} {setting:6s} {r['model']:14s} reference  ({per})")
+                print(
+                    f"{profile:10s} {setting:6s} {r['model']:14s} reference"
+                    f"  ({per_text(r['per_affordance'])})"
+                )
     part = "same configurations" if args.within else f"fold {args.fold}"
     plot(points, refs, args.png, part)
     print(f"wrote {args.png}")
