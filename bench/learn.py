@@ -5,6 +5,7 @@
         [--steps 450] [--eval-every 150] [--precision auto] [--threads 1] [--png learn.png]
         [--lr X] [--warmup N] [--set field=value ...] [--json curve.json] [--train-auroc]
         [--seed 0] [--within [--objects L,T] [--within-seed 123]] [--probe-supports]
+        [--true-centre]
 
 For each simulated dataset (built in memory from its profile, seed 0), setting and model, it
 trains on fold 0's training part (the 5-fold split of seed 0; fresh supports and flips every
@@ -36,6 +37,10 @@ label inverted and with no supports (``bench/supports.py``'s ``inverted`` and ``
 printed on the lines below. Inverting the labels shows whether a map reads the outcomes;
 removing the supports also shows whether it reads anything else of them (the touch that tells a
 configuration apart).
+
+``--true-centre`` (a ceiling, not a model; keypoint models only) hands the map the exact mass:
+the first keypoint is the query's true centre of mass, in training and test
+(``bench/true_centre.py``).
 """
 
 from __future__ import annotations
@@ -51,9 +56,10 @@ from typing import Any
 import numpy as np
 import torch
 from supports import ProbedEpisodes  # bench/supports.py, beside this script
+from true_centre import TrueCentre, give_true_centre  # bench/true_centre.py
 
 from vtdata.episodes import EpisodeDataset, episode_loader, make_eval_episodes
-from vtdata.schema import AFFORDANCES
+from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 from vtdata.sim import simulate
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
@@ -141,6 +147,14 @@ def parts(ds: Dataset, setting: str, args: argparse.Namespace) -> tuple[np.ndarr
     )
 
 
+class CentredEpisodes(TrueCentre, EpisodeDataset):
+    """Training episodes with the query's true centre of mass (``--true-centre``)."""
+
+
+class CentredProbedEpisodes(TrueCentre, ProbedEpisodes):
+    """Test episodes with the query's true centre of mass (``--true-centre``)."""
+
+
 def run_curve(
     ds: Dataset, profile: str, setting: str, model_name: str, args: argparse.Namespace
 ) -> list[dict[str, Any]]:
@@ -162,9 +176,13 @@ def run_curve(
     if args.warmup is not None:
         recipe = dataclasses.replace(recipe, warmup_steps=args.warmup)
     name, config, model = resolve_model(cfg)
+    training, testing = EpisodeDataset, ProbedEpisodes
+    if args.true_centre:
+        give_true_centre(model, IMAGE_SIZE)
+        training, testing = CentredEpisodes, CentredProbedEpisodes
     affordances = list(model.affordances or args.affordances or ds.affordances)
     stats = TouchStats.fit(ds, train_index, config.modality)
-    train_set = EpisodeDataset(
+    train_set = training(
         ds,
         train_index,
         k=K,
@@ -177,7 +195,7 @@ def run_curve(
         turns=not args.no_augment and not args.no_turns,
     )
     episodes = make_eval_episodes(ds, test_index, k=K, affordances=affordances, seed=0)
-    test_set = ProbedEpisodes(
+    test_set = testing(
         ds, test_index, k=K, modality=config.modality, stats=stats, episodes=episodes
     )
     train_check = None
@@ -220,7 +238,7 @@ def run_curve(
         point = {
             "dataset": profile,
             "setting": setting,
-            "model": run_label(name, args.overrides),
+            "model": run_label(name, args.overrides) + (" true-centre" if args.true_centre else ""),
             "recipe": recipe.name,
             "step": step,
             "cpu_s": cpu_s,
@@ -358,6 +376,9 @@ def main() -> None:
     p.add_argument("--objects", type=lambda s: s.split(","), help="with --within: only these")
     p.add_argument("--within-seed", type=int, default=123, help="draws --within's test part")
     p.add_argument("--probe-supports", action="store_true", help="score inverted, no supports")
+    p.add_argument(
+        "--true-centre", action="store_true", help="first keypoint: the true CoM (a ceiling)"
+    )
     p.add_argument("--png", type=Path, default=Path("learn.png"))
     p.add_argument("--json", type=Path, default=None, help="also write the curve points here")
     args = p.parse_args()

@@ -91,9 +91,23 @@ class KeypointOffsets(nn.Module):
             return features.new_zeros(b, 0, h, w), features.new_zeros(b, 0, 2)
         xs, ys = _cell_coordinates(h, w, features.device)
         points = self._points(features, xs, ys)  # (B, n, 2)
-        dx = xs.view(1, 1, h, w) - points[:, :, 0, None, None]  # (B, n, H, W)
-        dy = ys.view(1, 1, h, w) - points[:, :, 1, None, None]
-        return torch.cat([dx, dy], 1).to(features.dtype), points
+        return offsets_from_points(points, h, w).to(features.dtype), points
+
+
+def offsets_from_points(points: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """Every cell's x offsets from keypoints (B, n, 2), then its y offsets: (B, 2 n, H, W)."""
+    xs, ys = _cell_coordinates(h, w, points.device)
+    dx = xs.view(1, 1, h, w) - points[:, :, 0, None, None]  # (B, n, H, W)
+    dy = ys.view(1, 1, h, w) - points[:, :, 1, None, None]
+    return torch.cat([dx, dy], 1)
+
+
+def pixels_to_keypoints(points_px: torch.Tensor, grid: int, size: int) -> torch.Tensor:
+    """Image points (..., 2) in px of a ``size`` x ``size`` image (pixel centres at integers) in
+    the keypoints' coordinates on a ``grid`` x ``grid`` map, as :func:`region_centre` places
+    pixels."""
+    cell = (points_px.float() + 0.5) * grid / size - 0.5
+    return 2.0 * cell / (grid - 1) - 1.0
 
 
 def region_centre(table: torch.Tensor, grid: int) -> torch.Tensor:
@@ -170,5 +184,7 @@ __all__ = [
     "KeypointLines",
     "KeypointOffsets",
     "check_keypoints",
+    "offsets_from_points",
+    "pixels_to_keypoints",
     "region_centre",
 ]
