@@ -3,6 +3,8 @@ image, through flips and turns, and a keypoint model that takes it as its first 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 import torch
@@ -19,8 +21,8 @@ from vtmodels.registry import build_tiny
 true_centre = load_bench("true_centre")
 
 
-class Centred(true_centre.TrueCentre, EpisodeDataset):
-    pass
+# bench/learn.py's CentredEpisodes, without importing learn.py
+Centred = type("Centred", (true_centre.TrueCentre, EpisodeDataset), {})
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +30,7 @@ def vtgp():
     return simulate("sim-vtgp", seed=0, scale=0.05)
 
 
-def centred(ds, index, augment: bool, modality: str = "ft") -> Centred:
+def centred(ds, index, augment: bool, modality: str = "ft") -> Any:
     stats = TouchStats.fit(ds, index, modality)
     episodes = make_eval_episodes(ds, index, k=2, seed=0)
     data = Centred(
