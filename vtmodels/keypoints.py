@@ -38,7 +38,13 @@ keypoints and lines 0.859 / 0.735 / 0.854 / 0.841 (seed 0); keypoints, lines and
 0.740 / 0.830 / 0.796 (with eq. 1's loss, seed 0: 0.878 / 0.697 / 0.860 / 0.804). Replacing
 the first keypoint by the true region centre, at test time too
 (a diagnostic, not kept), gave 0.871 / 0.654 / 0.834 / 0.782 (seed 0, queried map only):
-knowing where the object's centre is does not by itself make the push maps.
+knowing where the object's centre is does not by itself make the push maps. With the query's
+true centre of mass as the first keypoint instead (``bench/learn.py --true-centre``, a ceiling:
+no model knows the configuration), after 400 steps seed 0 / seed 1 scored 0.880 / 0.768 / 0.909
+/ 0.882 and 0.880 / 0.783 / 0.912 / 0.900 (on an AVX-512 machine, where the entry without it
+scores 0.878 / 0.816 / 0.870 / 0.822 and 0.879 / 0.717 / 0.843 / 0.813): the exact mass lifts
+cw and ccw by 0.04-0.09 and still leaves them below what the mass alone gives the ``com``
+rule of ``bench/mass_rules.py`` (0.948 / 0.956 on these episodes).
 
 ``vt eval vtgp.h5 --models agn-t-keypoints --settings seen,unseen --folds 5 --budget cpu --jobs
 2`` of the entry as it is (every decided map supervised, the anchor on), mean ± fold sd: seen
