@@ -41,6 +41,13 @@ def centred(ds, index, augment: bool, modality: str = "ft") -> Any:
     return data
 
 
+def test_pixels_to_keypoints_by_hand() -> None:
+    got = pixels_to_keypoints(torch.tensor([0.0, 87.0, 43.5]), 44, 88)
+    # pixel 0 -> cell 0.5 * 44 / 88 - 0.5 = -0.25 -> 2 * -0.25 / 43 - 1; pixel 87 -> cell 43.25
+    expected = torch.tensor([2 * -0.25 / 43 - 1, 2 * 43.25 / 43 - 1, 0.0])
+    torch.testing.assert_close(got, expected, atol=1e-6, rtol=0)
+
+
 @pytest.mark.parametrize("grid", [11, 44])
 def test_pixels_land_where_region_centre_puts_a_one_pixel_region(grid: int) -> None:
     for x, y in [(0, 0), (87, 0), (13, 61), (44, 43), (87, 87)]:

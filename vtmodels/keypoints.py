@@ -109,9 +109,10 @@ def offsets_from_points(points: torch.Tensor, h: int, w: int) -> torch.Tensor:
 
 
 def pixels_to_keypoints(points_px: torch.Tensor, grid: int, size: int) -> torch.Tensor:
-    """Image points (..., 2) in px of a ``size`` x ``size`` image (pixel centres at integers) in
-    the keypoints' coordinates on a ``grid`` x ``grid`` map, as :func:`region_centre` places
-    pixels."""
+    """Image coordinates in px (pixel centres at integers; points (..., 2) of a ``size`` x
+    ``size`` image, or any one axis of ``size`` pixels) in the keypoints' coordinates on a
+    ``grid`` x ``grid`` map: pixel ``c`` lies at cell ``(c + 0.5) grid / size - 0.5``, and cell
+    ``j`` at ``2 j / (grid - 1) - 1``."""
     cell = (points_px.float() + 0.5) * grid / size - 0.5
     return 2.0 * cell / (grid - 1) - 1.0
 
@@ -126,8 +127,9 @@ def region_centre(table: torch.Tensor, grid: int) -> torch.Tensor:
     h, w = region.shape[-2:]
 
     def coordinate(n: int) -> torch.Tensor:
-        cell = (torch.arange(n, dtype=torch.float32, device=table.device) + 0.5) * grid / n - 0.5
-        return 2.0 * cell / (grid - 1) - 1.0
+        return pixels_to_keypoints(
+            torch.arange(n, dtype=torch.float32, device=table.device), grid, n
+        )
 
     total = region.sum((1, 2)).clamp(min=1.0)
     x = (region * coordinate(w)[None, None, :]).sum((1, 2)) / total
