@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from mass_rules import to_image_px  # bench/mass_rules.py, beside this script
 from torch import nn
 
 from vtdata.flips import flip_points, turn_points
@@ -31,10 +32,7 @@ def centre_pixels(ds: Any, rows: np.ndarray) -> np.ndarray:
     """True centre of mass of samples ``rows`` in their images, (n, 2) px (x = column)."""
     sim = Simulator.from_dataset(ds)
     com = sim.config_com().astype(np.float64)[ds.config[rows].astype(np.int64)]  # (n, 2) m
-    pose = ds.pose[rows].astype(np.float64)
-    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-    turned = np.stack([c * com[:, 0] - s * com[:, 1], s * com[:, 0] + c * com[:, 1]], 1)
-    return pose[:, :2] + turned / sim.profile.camera.m_per_px
+    return to_image_px(com, ds.pose[rows].astype(np.float64), sim.profile.camera.m_per_px)
 
 
 class TrueCentre:
