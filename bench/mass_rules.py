@@ -16,12 +16,19 @@ rule read about other centres, on a simulated dataset (it needs the true poses):
   CoM lies (``cw``: positive moment, ``ccw``: negative; ``translate``: near the line); the
   estimate is the mean of the candidate offsets on a 1 mm grid that agree with the most
   supports. Without such evidence it falls back to the area centroid.
+* ``ft``: as ``touch``, but a support push is read through its F/T as well. A regressor
+  (scikit-learn's ``HistGradientBoostingRegressor``) fitted on the fold's training pushes maps
+  one push's outcome, F/T, push point and direction (object frame, true pose) to the component
+  of the CoM's offset along its push line's normal; the episode's CoM is the least-squares
+  offset whose components along its supports' normals best match the regressor's k readings.
+  It is learnt from the training configurations only, but from their true CoMs, which no
+  model is given (a model learns from outcomes). Grasps as ``touch``.
 
-``touch`` reads the supports' true poses (not estimated from their images) and their full
-outcomes (a model is shown each support as positive or negative for the queried affordance), but
-not the push forces' magnitudes or the tactile frames: it says what the outcomes and the lifted
-weights carry for this rule, not what every reading could. Prints AUROC per affordance (mean ±
-sd over the folds).
+``touch`` and ``ft`` read the supports' true poses (not estimated from their images) and their
+full outcomes (a model is shown each support as positive or negative for the queried
+affordance); ``touch`` does not read the push forces' magnitudes, neither reads the tactile
+frames. They say what these readings carry for this rule, not what every reading could. Prints
+AUROC per affordance (mean ± sd over the folds).
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from sklearn.ensemble import HistGradientBoostingRegressor
 
 from vtdata import schema as S
 from vtdata.sim import grasp as G
@@ -41,10 +49,12 @@ from vtmodels.metrics import auroc, format_mean_sd, summarize_folds
 from vtmodels.reference import centroid_scores
 from vtmodels.scoring import eval_episodes
 
-RULES = ("centroid", "com", "touch")
+RULES = ("centroid", "com", "touch", "ft")
 LIFTED_N = 0.5  # a support grasp whose F/T fz exceeds this (N) held the object's weight
 GRID_M = np.arange(-0.03, 0.0301, 0.001)  # candidate CoM offsets along each object axis, m
 NEAR_LINE_M = 0.004  # a translating push's line passes this close to the CoM
+RIDGE = 1e-3  # least_squares_offset's ridge, per unit normal
+AXIAL_FLOOR_N = 0.05  # the lateral-over-axial force ratio's denominator is kept above this
 
 
 def rot(theta: np.ndarray) -> np.ndarray:
@@ -110,7 +120,59 @@ def push_estimate(ds: object, supports: np.ndarray, m_per_px: float) -> np.ndarr
     return cand[agree == agree.max()].mean(0)
 
 
-def score_rules(ds: object, sim: Simulator, episodes: list[dict]) -> dict[str, np.ndarray]:
+def push_features(ds: object, idx: np.ndarray, m_per_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """What the ``ft`` reader sees of pushes ``idx``, [n, 16]: the area centroid's moment arm
+    about the push line (m), the push point (m) and direction in the object frame, the outcome
+    one-hot, the F/T and the lateral-over-axial force ratio. Also each push line's normal in the
+    object frame, [n, 2]: the arm of a CoM at object-frame offset ``c`` is the centroid's arm
+    plus ``normal @ c``."""
+    pose = ds.pose[idx].astype(np.float64)  # type: ignore[attr-defined]
+    angle = ds.angle[idx].astype(np.float64)  # type: ignore[attr-defined]
+    point_px = ds.point[idx].astype(np.float64)  # type: ignore[attr-defined]
+    rel = (point_px - pose[:, :2]) * m_per_px
+    arm = rel[:, 0] * np.sin(angle) - rel[:, 1] * np.cos(angle)
+    to_object = rot(pose[:, 2]).transpose(0, 2, 1)
+    point = np.einsum("nij,nj->ni", to_object, rel)
+    normal = -np.einsum("nij,nj->ni", to_object, np.stack([np.sin(angle), -np.cos(angle)], 1))
+    turn = angle - pose[:, 2]
+    outcome = ds.outcome[idx].astype(np.int64)  # type: ignore[attr-defined]
+    ft = ds.ft[idx].astype(np.float64)  # type: ignore[attr-defined]
+    ratio = ft[:, 1] / np.maximum(np.abs(ft[:, 0]), AXIAL_FLOOR_N)
+    cols = [arm[:, None], point, np.cos(turn)[:, None], np.sin(turn)[:, None]]
+    cols += [np.eye(len(S.PUSH_OUTCOMES))[outcome], ft, ratio[:, None]]
+    return np.concatenate(cols, 1), normal
+
+
+def fit_push_reader(
+    ds: object, train: np.ndarray, m_per_px: float, com: np.ndarray
+) -> HistGradientBoostingRegressor | None:
+    """The ``ft`` rule's regressor, fitted on the pushes among samples ``train``: features
+    (:func:`push_features`) -> the true CoM offset's component along the push line's normal, m.
+    None without pushes."""
+    push = train[ds.action[train] == S.ACTION_PUSH]  # type: ignore[attr-defined]
+    if push.size == 0:
+        return None
+    x, normal = push_features(ds, push, m_per_px)
+    target = (normal * com[ds.config[push].astype(np.int64)]).sum(1)  # type: ignore[attr-defined]
+    return HistGradientBoostingRegressor(random_state=0).fit(x, target)
+
+
+def least_squares_offset(normal: np.ndarray, component: np.ndarray) -> np.ndarray:
+    """The offset ``c`` [2] minimising ``sum_s (normal_s @ c - component_s)^2 + RIDGE |c|^2`` over
+    normals [n, 2] and components [n]. A polyomino's faces are axis-aligned, so supports that
+    all pushed parallel faces leave one axis unmeasured; the small ridge keeps it at the
+    centroid's (0) instead of the float32 poses' rounding noise, and shrinks the measured one by
+    ``RIDGE / n``."""
+    gram = normal.T @ normal + RIDGE * np.eye(2)
+    return np.linalg.solve(gram, normal.T @ component)
+
+
+def score_rules(
+    ds: object,
+    sim: Simulator,
+    episodes: list[dict],
+    reader: HistGradientBoostingRegressor | None = None,
+) -> dict[str, np.ndarray]:
     m_per_px = sim.profile.camera.m_per_px
     com = sim.config_com().astype(np.float64)
     q = np.array([e["query"] for e in episodes], dtype=np.int64)
@@ -120,6 +182,7 @@ def score_rules(ds: object, sim: Simulator, episodes: list[dict]) -> dict[str, n
         "centroid": np.zeros((q.size, 2)),
         "com": com[ds.config[q].astype(np.int64)],  # type: ignore[attr-defined]
         "touch": np.zeros((q.size, 2)),
+        "ft": np.zeros((q.size, 2)),
     }
     for i, e in enumerate(episodes):
         sup = np.asarray(e["supports"], dtype=np.int64)
@@ -128,7 +191,15 @@ def score_rules(ds: object, sim: Simulator, episodes: list[dict]) -> dict[str, n
         else:
             est = push_estimate(ds, sup, m_per_px)
         if est is not None:
-            offsets["touch"][i] = est
+            offsets["touch"][i] = offsets["ft"][i] = est
+    push = [i for i, e in enumerate(episodes) if e["affordance"] != "grasp"]
+    if reader is not None and push:  # the ft rule's pushes: k regressed components each
+        sup = np.array([episodes[i]["supports"] for i in push], dtype=np.int64)  # [n, k]
+        x, normal = push_features(ds, sup.ravel(), m_per_px)
+        component = reader.predict(x).reshape(sup.shape)
+        normal = normal.reshape(*sup.shape, 2)
+        for j, i in enumerate(push):
+            offsets["ft"][i] = least_squares_offset(normal[j], component[j])
     point = ds.point[q].astype(np.float64)  # type: ignore[attr-defined]
     angle = ds.angle[q].astype(np.float64)  # type: ignore[attr-defined]
     return {
@@ -161,7 +232,9 @@ def main() -> None:
         values: dict[tuple[str, str], list[float]] = defaultdict(list)
         for fold in folds:
             eps = eval_episodes(ds, splits, setting, fold, args.k).episodes
-            scores = score_rules(ds, sim, eps)
+            train = splits.sample_index(ds, setting, fold, "train")
+            reader = fit_push_reader(ds, train, sim.profile.camera.m_per_px, sim.config_com())
+            scores = score_rules(ds, sim, eps, reader)
             q = np.array([e["query"] for e in eps], dtype=np.int64)
             aff = np.array([e["affordance"] for e in eps])
             cols = np.array([S.AFFORDANCES.index(a) for a in aff])

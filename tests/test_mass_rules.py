@@ -76,3 +76,74 @@ def test_push_sides_locate_the_centre_of_mass() -> None:
         outcome=np.zeros(n, dtype=np.int64), pose=pose, point=point, angle=angle
     )
     assert mr.push_estimate(mixed, np.arange(n), m_per_px) is None
+
+
+def _pushes(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses [n, 3] (px, px, rad), push points [n, 2] px and directions [n] of random pushes, each
+    along an object face's inward normal (the object frame's axes, turned with the pose)."""
+    pose = np.column_stack([rng.uniform(30, 58, n), rng.uniform(30, 58, n), rng.uniform(-3, 3, n)])
+    point = pose[:, :2] + rng.uniform(-12, 12, (n, 2))
+    angle = pose[:, 2] + rng.integers(0, 4, n) * np.pi / 2
+    return pose, point, angle
+
+
+def test_a_push_lines_normal_gives_the_moment_arm_of_an_offset_centre_of_mass() -> None:
+    mr = load_bench("mass_rules")
+    rng = np.random.default_rng(5)
+    m_per_px, n = 0.0025, 40
+    pose, point, angle = _pushes(rng, n)
+    com = rng.uniform(-0.02, 0.02, (n, 2))  # object frame, m
+    fake = SimpleNamespace(
+        pose=pose, point=point, angle=angle, outcome=np.zeros(n, np.int64), ft=np.zeros((n, 6))
+    )
+    x, normal = mr.push_features(fake, np.arange(n), m_per_px)
+    # by hand: the CoM in the image, then its moment arm about each push line
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    centre = (
+        pose[:, :2]
+        + np.column_stack([c * com[:, 0] - s * com[:, 1], s * com[:, 0] + c * com[:, 1]]) / m_per_px
+    )
+    rel = (point - centre) * m_per_px
+    arm = rel[:, 0] * np.sin(angle) - rel[:, 1] * np.cos(angle)
+    np.testing.assert_allclose(x[:, 0] + (normal * com).sum(1), arm, atol=1e-12)
+    np.testing.assert_allclose(np.abs(normal).max(1), 1.0, atol=1e-12)  # axis-aligned faces
+
+
+def test_least_squares_offset_solves_measured_axes_and_keeps_an_unmeasured_one_at_zero() -> None:
+    mr = load_bench("mass_rules")
+    com = np.array([0.007, -0.012])
+    normal = np.array([[1.0, 0.0], [0.0, -1.0], [-1.0, 0.0], [0.6, 0.8]])
+    np.testing.assert_allclose(mr.least_squares_offset(normal, normal @ com), com, atol=1e-5)
+    # pushes on parallel faces only; float32 poses leave the normals off the axis by ~1e-8
+    parallel = np.array([[1.0, 3e-8], [-1.0, 2e-8], [1.0, -4e-8]])
+    est = mr.least_squares_offset(parallel, parallel @ com)
+    assert abs(est[0] - com[0]) < 1e-5 and abs(est[1]) < 1e-6
+
+
+def test_the_ft_reader_learns_a_component_that_the_wrench_carries() -> None:
+    mr = load_bench("mass_rules")
+    rng = np.random.default_rng(7)
+    m_per_px, configs, per_config = 0.0025, 40, 100
+    coms = rng.uniform(-0.02, 0.02, (configs, 2))
+    coms[-1] = [0.012, -0.009]  # held out: 15 mm from the centroid
+    config = np.repeat(np.arange(configs), per_config)
+    n = config.size
+    pose, point, angle = _pushes(rng, n)
+    fake = SimpleNamespace(
+        action=np.full(n, S.ACTION_PUSH),
+        config=config,
+        pose=pose,
+        point=point,
+        angle=angle,
+        outcome=rng.integers(0, 4, n),
+        ft=rng.normal(size=(n, 6)),
+    )
+    _, normal = mr.push_features(fake, np.arange(n), m_per_px)
+    fake.ft[:, 1] = 100.0 * (normal * coms[config]).sum(1)  # the wrench carries the component
+    train = np.flatnonzero(config < configs - 1)
+    reader = mr.fit_push_reader(fake, train, m_per_px, coms)
+    supports = np.flatnonzero(config == configs - 1)[:5]  # a configuration it has not seen
+    x, normal = mr.push_features(fake, supports, m_per_px)
+    est = mr.least_squares_offset(normal, reader.predict(x))
+    assert np.hypot(*(est - coms[-1])) < 0.003  # the centroid (0, 0) is 15 mm off
+    assert mr.fit_push_reader(fake, train[:0], m_per_px, coms) is None
