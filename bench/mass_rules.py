@@ -8,6 +8,10 @@ rule read about other centres, on a simulated dataset (it needs the true poses):
 * ``centroid``: the area centroid of the object (the pose's origin), what an image can show;
 * ``com``: the true centre of mass of the configuration; the rule's ceiling when the mass is
   known exactly (the simulator's ``oracle`` also knows friction and the physics);
+* ``com-sym``: the true centre of mass known only up to the shape's quarter turns that leave
+  it unchanged (I and i: a half turn, X: every quarter turn), the rule's score averaged over
+  them. No image tells those poses apart (the weights are hidden and the look is the same), so
+  this is the most of the mass that a model could bring into the query's frame;
 * ``touch``: the centre of mass estimated from the episode's k supports with their true poses,
   by a simple estimator. A support grasp that lifted the object (F/T ``fz`` above 0.5 N) measures
   the CoM's offset from the tool axis, ``(x, y) = (-ty, tx) / fz`` in the tool frame (the
@@ -49,7 +53,7 @@ from vtmodels.metrics import auroc, format_mean_sd, summarize_folds
 from vtmodels.reference import centroid_scores
 from vtmodels.scoring import eval_episodes
 
-RULES = ("centroid", "com", "touch", "ft")
+RULES = ("centroid", "com", "com-sym", "touch", "ft")
 LIFTED_N = 0.5  # a support grasp whose F/T fz exceeds this (N) held the object's weight
 GRID_M = np.arange(-0.03, 0.0301, 0.001)  # candidate CoM offsets along each object axis, m
 NEAR_LINE_M = 0.004  # a translating push's line passes this close to the CoM
@@ -167,6 +171,37 @@ def least_squares_offset(normal: np.ndarray, component: np.ndarray) -> np.ndarra
     return np.linalg.solve(gram, normal.T @ component)
 
 
+def turn_symmetries(centres: np.ndarray) -> np.ndarray:
+    """The quarter turns about the object frame's origin (the area centroid) that map a shape's
+    cell centres [K, 2] (m) onto themselves, as angles in rad, 0 first."""
+    turns = []
+    for k in range(4):
+        turned = centres @ rot(np.array([k * np.pi / 2]))[0].T
+        gap = np.abs(turned[:, None] - centres[None]).sum(-1).min(1).max()
+        if gap < 1e-9:
+            turns.append(k * np.pi / 2)
+    return np.array(turns)
+
+
+def orbit_scores(
+    point: np.ndarray,
+    angle: np.ndarray,
+    offset_m: np.ndarray,
+    pose: np.ndarray,
+    turns: np.ndarray,
+    affordance: list[str],
+    m_per_px: float,
+) -> np.ndarray:
+    """The rule's scores [n] about object-frame offsets [n, 2], averaged over the offsets turned
+    by each of ``turns`` (rad)."""
+    scores = np.zeros(len(affordance))
+    for t in turns:
+        turned = offset_m @ rot(np.array([t]))[0].T
+        centre = to_image_px(turned, pose, m_per_px)
+        scores += centroid_scores(point, angle, centre, affordance) / len(turns)
+    return scores
+
+
 def score_rules(
     ds: object,
     sim: Simulator,
@@ -202,10 +237,21 @@ def score_rules(
             offsets["ft"][i] = least_squares_offset(normal[j], component[j])
     point = ds.point[q].astype(np.float64)  # type: ignore[attr-defined]
     angle = ds.angle[q].astype(np.float64)  # type: ignore[attr-defined]
-    return {
+    scores = {
         r: centroid_scores(point, angle, to_image_px(offsets[r], pose, m_per_px), aff)
         for r in RULES
+        if r != "com-sym"
     }
+    scores["com-sym"] = np.zeros(q.size)
+    obj = np.array([sim.config_object[int(c)] for c in ds.config[q]])  # type: ignore[attr-defined]
+    for o in np.unique(obj):
+        on = np.flatnonzero(obj == o)
+        turns = turn_symmetries(sim.polyominoes[o].centres_m)
+        scores["com-sym"][on] = orbit_scores(
+            point[on], angle[on], offsets["com"][on], pose[on], turns, [aff[i] for i in on],
+            m_per_px,
+        )  # fmt: skip
+    return scores
 
 
 def fmt(summary: object) -> str:

@@ -147,3 +147,54 @@ def test_the_ft_reader_learns_a_component_that_the_wrench_carries() -> None:
     est = mr.least_squares_offset(normal, reader.predict(x))
     assert np.hypot(*(est - coms[-1])) < 0.003  # the centroid (0, 0) is 15 mm off
     assert mr.fit_push_reader(fake, train[:0], m_per_px, coms) is None
+
+
+def test_turn_symmetries_of_shapes_worked_by_hand() -> None:
+    mr = load_bench("mass_rules")
+
+    def centres(cells: list[tuple[int, int]]) -> np.ndarray:
+        c = np.array(cells, dtype=np.float64) * 0.032
+        return c - c.mean(0)
+
+    stick = centres([(0, 0), (1, 0), (2, 0), (3, 0), (4, 0)])
+    plus = centres([(1, 0), (0, 1), (1, 1), (2, 1), (1, 2)])
+    square = centres([(0, 0), (1, 0), (0, 1), (1, 1)])
+    tee = centres([(0, 0), (1, 0), (2, 0), (1, 1), (1, 2)])
+    ell = centres([(0, 0), (0, 1), (0, 2), (1, 2)])
+    np.testing.assert_allclose(mr.turn_symmetries(stick), [0, np.pi])
+    np.testing.assert_allclose(mr.turn_symmetries(plus), np.arange(4) * np.pi / 2)
+    np.testing.assert_allclose(mr.turn_symmetries(square), np.arange(4) * np.pi / 2)
+    np.testing.assert_allclose(mr.turn_symmetries(tee), [0])  # a mirror is not a pose
+    np.testing.assert_allclose(mr.turn_symmetries(ell), [0])
+
+
+def test_a_half_turn_symmetry_leaves_the_sides_of_a_push_line_to_the_centroid() -> None:
+    mr = load_bench("mass_rules")
+    from vtmodels.reference import centroid_scores
+
+    rng = np.random.default_rng(11)
+    m_per_px, n = 0.0025, 30
+    pose, point, angle = _pushes(rng, n)
+    com = np.tile([0.03, 0.0], (n, 1))  # one end of a stick
+    half = np.array([0.0, np.pi])
+    for affordance in ("push_cw", "push_ccw"):
+        aff = [affordance] * n
+        # the moment arms about c and -c average to the arm about the centroid (0)
+        np.testing.assert_allclose(
+            mr.orbit_scores(point, angle, com, pose, half, aff, m_per_px),
+            centroid_scores(point, angle, pose[:, :2], aff),
+            atol=1e-9,
+        )
+    # translate: minus the mean distance of the line from the two candidate centres
+    aff = ["push_translate"] * n
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    arms = []
+    for sign in (1.0, -1.0):
+        centre = pose[:, :2] + sign * np.column_stack([c * 0.03, s * 0.03]) / m_per_px
+        rel = point - centre
+        arms.append(np.abs(rel[:, 0] * np.sin(angle) - rel[:, 1] * np.cos(angle)))
+    np.testing.assert_allclose(
+        mr.orbit_scores(point, angle, com, pose, half, aff, m_per_px),
+        -0.5 * (arms[0] + arms[1]),
+        atol=1e-9,
+    )
