@@ -9,7 +9,7 @@ rule read about other centres, on a simulated dataset (it needs the true poses):
 * ``com``: the true centre of mass of the configuration; the rule's ceiling when the mass is
   known exactly (the simulator's ``oracle`` also knows friction and the physics);
 * ``com-sym``: the true centre of mass known only up to the shape's quarter turns that leave
-  it unchanged (I and i: a half turn, X: every quarter turn), the rule's score averaged over
+  it unchanged (on sim-vtgp I and i a half turn, X every quarter turn), the score averaged over
   them. No image tells those poses apart (the weights are hidden and the look is the same), so
   this is the most of the mass that a model could bring into the query's frame;
 * ``touch``: the centre of mass estimated from the episode's k supports with their true poses,
