@@ -9,9 +9,10 @@ rule read about other centres, on a simulated dataset (it needs the true poses):
 * ``com``: the true centre of mass of the configuration; the rule's ceiling when the mass is
   known exactly (the simulator's ``oracle`` also knows friction and the physics);
 * ``com-sym``: the true centre of mass known only up to the shape's quarter turns that leave
-  it unchanged (on sim-vtgp I and i a half turn, X every quarter turn), the score averaged over
-  them. No image tells those poses apart (the weights are hidden and the look is the same), so
-  this is the most of the mass that a model could bring into the query's frame;
+  it unchanged (``symmetry.quarter_turns``; on sim-vtgp I and i a half turn, X every quarter
+  turn), the score averaged over them. No image tells those poses apart (the weights are
+  hidden and the look is the same), so this is the most of the mass that a model could bring
+  into the query's frame;
 * ``touch``: the centre of mass estimated from the episode's k supports with their true poses,
   by a simple estimator. A support grasp that lifted the object (F/T ``fz`` above 0.5 N) measures
   the CoM's offset from the tool axis, ``(x, y) = (-ty, tx) / fz`` in the tool frame (the
@@ -43,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 from sklearn.ensemble import HistGradientBoostingRegressor
+from symmetry import quarter_turns  # bench/symmetry.py, beside this script
 
 from vtdata import schema as S
 from vtdata.sim import grasp as G
@@ -171,18 +173,6 @@ def least_squares_offset(normal: np.ndarray, component: np.ndarray) -> np.ndarra
     return np.linalg.solve(gram, normal.T @ component)
 
 
-def turn_symmetries(centres: np.ndarray) -> np.ndarray:
-    """The quarter turns about the object frame's origin (the area centroid) that map a shape's
-    cell centres [K, 2] (m) onto themselves, as angles in rad, 0 first."""
-    turns = []
-    for k in range(4):
-        turned = centres @ rot(np.array([k * np.pi / 2]))[0].T
-        gap = np.abs(turned[:, None] - centres[None]).sum(-1).min(1).max()
-        if gap < 1e-9:
-            turns.append(k * np.pi / 2)
-    return np.array(turns)
-
-
 def orbit_scores(
     point: np.ndarray,
     angle: np.ndarray,
@@ -246,7 +236,7 @@ def score_rules(
     obj = np.array([sim.config_object[int(c)] for c in ds.config[q]])  # type: ignore[attr-defined]
     for o in np.unique(obj):
         on = np.flatnonzero(obj == o)
-        turns = turn_symmetries(sim.polyominoes[o].centres_m)
+        turns = np.array(quarter_turns(sim.polyominoes[o])) * np.pi / 2
         scores["com-sym"][on] = orbit_scores(
             point[on], angle[on], offsets["com"][on], pose[on], turns, [aff[i] for i in on],
             m_per_px,

@@ -149,23 +149,20 @@ def test_the_ft_reader_learns_a_component_that_the_wrench_carries() -> None:
     assert mr.fit_push_reader(fake, train[:0], m_per_px, coms) is None
 
 
-def test_turn_symmetries_of_shapes_worked_by_hand() -> None:
-    mr = load_bench("mass_rules")
+def test_quarter_turns_of_shapes_worked_by_hand() -> None:
+    sym = load_bench("symmetry")
 
-    def centres(cells: list[tuple[int, int]]) -> np.ndarray:
-        c = np.array(cells, dtype=np.float64) * 0.032
-        return c - c.mean(0)
+    def shape(cells: list[tuple[int, int]]) -> SimpleNamespace:
+        centres = np.array(cells, dtype=np.float64) * 0.032
+        return SimpleNamespace(centres_m=centres - centres.mean(0), cell_size_m=0.032)
 
-    stick = centres([(0, 0), (1, 0), (2, 0), (3, 0), (4, 0)])
-    plus = centres([(1, 0), (0, 1), (1, 1), (2, 1), (1, 2)])
-    square = centres([(0, 0), (1, 0), (0, 1), (1, 1)])
-    tee = centres([(0, 0), (1, 0), (2, 0), (1, 1), (1, 2)])
-    ell = centres([(0, 0), (0, 1), (0, 2), (1, 2)])
-    np.testing.assert_allclose(mr.turn_symmetries(stick), [0, np.pi])
-    np.testing.assert_allclose(mr.turn_symmetries(plus), np.arange(4) * np.pi / 2)
-    np.testing.assert_allclose(mr.turn_symmetries(square), np.arange(4) * np.pi / 2)
-    np.testing.assert_allclose(mr.turn_symmetries(tee), [0])  # a mirror is not a pose
-    np.testing.assert_allclose(mr.turn_symmetries(ell), [0])
+    assert sym.quarter_turns(shape([(0, 0), (1, 0), (2, 0), (3, 0), (4, 0)])) == [0, 2]  # stick
+    assert sym.quarter_turns(shape([(1, 0), (0, 1), (1, 1), (2, 1), (1, 2)])) == [0, 1, 2, 3]
+    assert sym.quarter_turns(shape([(0, 0), (1, 0), (0, 1), (1, 1)])) == [0, 1, 2, 3]  # square
+    assert sym.quarter_turns(shape([(0, 0), (1, 0), (1, 1), (2, 1)])) == [0, 2]  # Z
+    # a mirror is not a pose: the T and the L map onto themselves under no turn
+    assert sym.quarter_turns(shape([(0, 0), (1, 0), (2, 0), (1, 1), (1, 2)])) == [0]
+    assert sym.quarter_turns(shape([(0, 0), (0, 1), (0, 2), (1, 2)])) == [0]
 
 
 def test_a_half_turn_symmetry_leaves_the_sides_of_a_push_line_to_the_centroid() -> None:
