@@ -228,9 +228,8 @@ def score_rules(
     point = ds.point[q].astype(np.float64)  # type: ignore[attr-defined]
     angle = ds.angle[q].astype(np.float64)  # type: ignore[attr-defined]
     scores = {
-        r: centroid_scores(point, angle, to_image_px(offsets[r], pose, m_per_px), aff)
-        for r in RULES
-        if r != "com-sym"
+        r: centroid_scores(point, angle, to_image_px(offset, pose, m_per_px), aff)
+        for r, offset in offsets.items()
     }
     scores["com-sym"] = np.zeros(q.size)
     obj = np.array([sim.config_object[int(c)] for c in ds.config[q]])  # type: ignore[attr-defined]
