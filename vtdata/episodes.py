@@ -86,7 +86,7 @@ from vtdata.flips import (
     turn_episodes,
 )
 from vtdata.protocol import closing_axis
-from vtdata.segment import table_masks
+from vtdata.segment import object_mask, table_masks
 from vtdata.splits import canonical_json
 from vtdata.store import Dataset, affordance_labels, disk_masks, exploration_masks
 from vtdata.touch import TOUCH_DIM, TouchStats, as_index, check_modality, touch_vectors
@@ -257,8 +257,8 @@ def make_eval_episodes(
     applicable affordance) in ``index``, each with ``k`` supports of the query's configuration and
     action drawn from ``index`` (never the query), from ``numpy.random.default_rng(seed)``.
     """
-    if k < 1:
-        raise VtError(f"k = {k}: an episode needs at least one support")
+    if k < 0:
+        raise VtError(f"k = {k}: expected 0 (the image alone) or more supports")
     idx = as_index(ds, index)
     labels = affordance_labels(ds.action[idx], ds.outcome[idx])
     query_pos, aff = _episode_pairs(labels, _affordance_indices(ds, affordances))
@@ -302,6 +302,16 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
     support_touch   float32 [K, D]          standardised touch, ``D = TOUCH_DIM[modality]``
     support_label   float32 [K]             1 positive / 0 negative support
     support_angle   float32 [K]             rad, after flips
+    support_point   float32 [K, 2]          (x, y) px, after flips
+    support_labels  float32 [K, 4]          each support's label for every affordance of its
+                                            action (-1 for the others), after flips: a push
+                                            that failed to turn cw may have turned ccw
+    support_valid   float32 [K]             1 for a support the episode has, 0 for a slot
+                                            left empty (training with ``k_min < k``)
+    query_object    float32 [H, W]          1 on the query image's object
+                                            (:func:`vtdata.segment.object_mask`), after flips
+    support_object  float32 [K, H, W]       the same for each support image (before its disk
+                                            is drawn), after flips
     query_table     float32 [H, W]          only with ``table_margin``: 1 on the query image's
                                             plain table, farther than ``table_margin`` px from
                                             the object (:func:`vtdata.segment.table_masks`),
@@ -323,10 +333,16 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         episodes: EpisodeList | None = None,
         table_margin: int | None = None,
         turns: bool = False,
+        k_min: int | None = None,
     ) -> None:
         check_modality(modality)
-        if k < 1:
-            raise VtError(f"k = {k}: an episode needs at least one support")
+        if k < 0:
+            raise VtError(f"k = {k}: expected 0 (the image alone) or more supports")
+        k_min = k if k_min is None else k_min
+        if not 0 <= k_min <= k or (episodes is not None and k_min != k):
+            raise VtError(
+                f"k_min = {k_min}: expected 0 to k = {k}, and k itself for a fixed episode list"
+            )
         if stats.dim != TOUCH_DIM[modality]:
             raise VtError(
                 f"touch statistics have {stats.dim} components, modality {modality!r} has"
@@ -335,6 +351,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         self.ds = ds
         self.index = as_index(ds, index)
         self.k = k
+        self.k_min = k_min  # training: each episode keeps k_min..k of its k supports
         self.modality = modality
         self.augment = augment
         self.quarter_turns = turns  # with augment: push episodes turned too (flips.turn_episodes)
@@ -356,6 +373,9 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         self._mask = exploration_masks(
             points, self.size, None if ds.mask is None else ds.mask[self.index]
         )  # (n, H, W) uint8
+        self._object = np.stack([object_mask(im) for im in ds.image[self.index]]).reshape(
+            n, h, w
+        )  # (n, H, W) bool: the object's pixels
         self._table = (
             None if table_margin is None else table_masks(ds.image[self.index], table_margin)
         )  # (n, H, W) bool: plain table around the object, or None
@@ -381,6 +401,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             self._query, self._aff, self._supports = self._check_episodes(episodes, affordances)
         self._flips = np.zeros((self._query.size, 2), dtype=bool)
         self._turns = np.zeros(self._query.size, dtype=np.int64)
+        self._valid = np.ones((self._query.size, k), dtype=np.float32)
         self.set_epoch(0)
 
     def _check_episodes(
@@ -395,7 +416,8 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         if len(episodes) == 0:
             raise VtError(f"{where}: holds no episodes")
         q = np.array([e["query"] for e in episodes.episodes], dtype=np.int64)
-        s = np.array([e["supports"] for e in episodes.episodes], dtype=np.int64).reshape(-1, k)
+        s = np.array([e["supports"] for e in episodes.episodes], dtype=np.int64)
+        s = s.reshape(len(q), k)
         aff = np.array([S.AFFORDANCES.index(e["affordance"]) for e in episodes.episodes])
         allowed = _affordance_indices(ds, affordances)
         for name, v in (("query", q), ("supports", s)):
@@ -434,6 +456,9 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         rng = np.random.default_rng([self.seed, self.epoch])
         if not self.fixed:
             self._supports = _draw_supports(self.ds, self.index, self._query, self.k, rng)
+            if self.k_min < self.k:  # k drawn per episode, uniform over k_min..k
+                count = rng.integers(self.k_min, self.k + 1, self._query.size)
+                self._valid = (np.arange(self.k)[None] < count[:, None]).astype(np.float32)
         if self.augment:
             self._flips = rng.random((self._query.size, 2)) < 0.5
             if "tactile" in self.modality:  # not mirrored faithfully (module docstring)
@@ -488,13 +513,17 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         flip_h, flip_v = self._flips[ids, 0], self._flips[ids, 1]  # (B,)
 
         support_label = self._labels[s, a[:, None]]  # (B, K) in {0, 1}
+        valid = self._valid[ids]  # (B, K)
         colour = self._colours[support_label]  # (B, K, 3)
         support_image = self._image[s]  # (B, K, 3, H, W), a copy
         np.copyto(support_image, colour[..., None, None], where=self._disk[s][:, :, None])
         support_mask = self._mask[s].astype(np.float32)  # (B, K, H, W)
         query_image = self._image[q]  # (B, 3, H, W)
         table = {} if self._table is None else {"query_table": self._table[q].astype(np.float32)}
-        arrays = [query_image, support_image, support_mask, *table.values()]
+        query_object = self._object[q].astype(np.float32)  # (B, H, W)
+        support_object = self._object[s].astype(np.float32)  # (B, K, H, W)
+        arrays = [query_image, support_image, support_mask, query_object, support_object]
+        arrays += list(table.values())
         for on, axis in ((flip_h, -1), (flip_v, -2)):
             if on.any():
                 for arr in arrays:
@@ -507,6 +536,9 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
         turned, angles = onto_axis(angles, grasp, self._axis)
         odd = flip_h ^ flip_v  # the scene is mirrored: cw <-> ccw, F/T mirrored
         shown = np.where(odd[:, None], self._labels[q][:, MIRRORED_AFFORDANCE], self._labels[q])
+        support_labels = np.where(
+            odd[:, None, None], self._labels[s][:, :, MIRRORED_AFFORDANCE], self._labels[s]
+        )  # (B, K, 4)
         touch = self._touch[s]  # (B, K, D), a copy
         if self.modality == "ft" and (odd.any() or turned.any()):
             mean, std = self._stats.mean, self._stats.std
@@ -526,6 +558,11 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             "support_touch": touch,
             "support_label": support_label.astype(np.float32),
             "support_angle": np.ascontiguousarray(angles[:, 1:]),
+            "support_point": np.ascontiguousarray(points[:, 1:]),
+            "support_labels": support_labels.astype(np.float32),
+            "support_valid": valid.copy(),
+            "query_object": query_object,
+            "support_object": support_object,
         }
         turn_episodes(batch, self._turns[ids], self.size)
         return batch

@@ -95,7 +95,14 @@ def ft_flip_signs(odd: bool | np.ndarray, turned: bool | np.ndarray) -> np.ndarr
 # --------------------------------------------------------------------------------------------
 # Quarter turns of push episodes
 
-TURNED_FIELDS = ("query_image", "support_image", "support_mask", "query_table")
+TURNED_FIELDS = (
+    "query_image",
+    "support_image",
+    "support_mask",
+    "query_table",
+    "query_object",
+    "support_object",
+)
 
 
 def turn_points(points: np.ndarray, k: int, size: tuple[int, int]) -> np.ndarray:
@@ -123,6 +130,8 @@ def turn_episodes(batch: dict[str, np.ndarray], turns: np.ndarray, size: tuple[i
         for key in TURNED_FIELDS:
             if key in batch:
                 batch[key][on] = np.rot90(batch[key][on], k, axes=(-2, -1))
-        batch["query_point"][on] = turn_points(batch["query_point"][on], k, size)
+        for key in ("query_point", "support_point"):
+            if key in batch:
+                batch[key][on] = turn_points(batch[key][on], k, size)
         for key in ("query_angle", "support_angle"):
             batch[key][on] = wrap_angle(batch[key][on] - k * np.pi / 2)
