@@ -295,15 +295,18 @@ def reference_rows(
 ) -> list[dict[str, Any]]:
     """The reference scorers' (:mod:`vtmodels.reference`) test AUROC per affordance on the same
     episodes as the models."""
-    test_index = parts(ds, setting, args)[1]
+    train_index, test_index = parts(ds, setting, args)
     episodes = make_eval_episodes(ds, test_index, k=K, seed=0).episodes
     queries = np.array([e["query"] for e in episodes])
+    supports = np.array([e["supports"] for e in episodes])
     affordance = np.array([e["affordance"] for e in episodes])
     cols = np.array([AFFORDANCES.index(a) for a in affordance])
     labels = affordance_labels(ds.action[queries], ds.outcome[queries])[np.arange(cols.size), cols]
     rows = []
-    for name in reference.references_for(ds):
-        scores = reference.reference_scores(name, ds, queries, list(affordance))
+    for name in reference.references_for(ds, setting):
+        scores = reference.reference_scores(
+            name, ds, queries, list(affordance), supports=supports, train_index=train_index
+        )
         per = {
             a: auroc(labels[affordance == a], scores[affordance == a])
             for a in sorted(set(affordance))

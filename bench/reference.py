@@ -39,7 +39,7 @@ def main() -> None:
             values: dict[tuple[str, str], list[float]] = defaultdict(list)
             for fold in range(args.folds):
                 lists = {args.k: eval_episodes(ds, splits, setting, fold, args.k)}
-                for name in references_for(ds):
+                for name in references_for(ds, setting):
                     t0 = time.perf_counter()
                     result = score_reference(name, ds, splits, fold, setting, lists)
                     seconds[name] += time.perf_counter() - t0
@@ -48,7 +48,10 @@ def main() -> None:
                         values[(m["affordance"], name)].append(np.nan if v is None else v)
             for aff in dict.fromkeys(a for a, _ in values):
                 cells = []
-                for name in references_for(ds):
+                for name in REFERENCES:
+                    if name not in references_for(ds, setting):
+                        cells.append(f"{'':>13}")
+                        continue
                     s = summarize_folds(values[(aff, name)])
                     cells.append(f"{format_mean_sd(s.mean, s.std):>13}")
                 print(f"{profile:<11} {setting:<8} {aff:<15} " + "  ".join(cells))

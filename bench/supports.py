@@ -4,10 +4,12 @@ Scores a trained run (``vt train`` folder) on the fixed evaluation episodes of i
 list ``vt score`` draws, at the run's k) and on fixed episodes of its training part, three ways:
 
 * ``recorded``: the supports as recorded;
-* ``inverted``: every support's label inverted, with its disk recoloured (green <-> red) and the
-  touch vector left as recorded, so the explorations say the opposite of what happened;
-* ``no supports``: every support's image replaced by the query's own image with no disk, and its
-  touch by the training mean (zero after standardisation), labels as recorded.
+* ``inverted``: every support's label inverted (for the queried affordance and for every other
+  affordance of its action), with its disk recoloured (green <-> red) and the touch vector left
+  as recorded, so the explorations say the opposite of what happened;
+* ``no supports``: every support's image replaced by the query's own image with no disk, its
+  touch by the training mean (zero after standardisation), and its slot marked empty
+  (``support_valid``), labels as recorded.
 
 It prints the AUROC per affordance for each. A model whose AUROC does not move when the supports
 say the opposite has learnt nothing from them: whatever it scores comes from the query image
@@ -50,11 +52,14 @@ class ProbedEpisodes(EpisodeDataset):
             image[:, :, 0] = np.where(disk, green, red)
             image[:, :, 1] = np.where(disk, red, green)
             batch["support_label"] = 1.0 - batch["support_label"]
+            labels = batch["support_labels"]  # every affordance of the action: 1 <-> 0
+            batch["support_labels"] = np.where(labels >= 0, 1.0 - labels, labels)
         elif self.mode == "no supports":
             k = batch["support_image"].shape[1]
             batch["support_image"] = np.repeat(batch["query_image"][:, None], k, axis=1)
             batch["support_mask"] = np.zeros_like(batch["support_mask"])
             batch["support_touch"] = np.zeros_like(batch["support_touch"])
+            batch["support_valid"] = np.zeros_like(batch["support_valid"])
         return batch
 
 

@@ -11,7 +11,7 @@ from rich.console import Console
 from .options import parse_ints
 
 # vtmodels.reference.REFERENCES, spelt here so that `vt score --help` imports no torch
-REFERENCE_NAMES = ("chance", "centroid", "oracle")
+REFERENCE_NAMES = ("chance", "centroid", "supports", "taught-oracle", "visible-oracle", "oracle")
 _REFERENCE_HELP = ", ".join(REFERENCE_NAMES)
 
 
@@ -25,7 +25,9 @@ def score(
     splits: Path = typer.Option(..., "--splits", help="The split file the run was trained with."),
     fold: int = typer.Option(..., "--fold", help="Fold index, 0-based."),
     setting: str = typer.Option(..., "--setting", help="seen or unseen."),
-    k: str = typer.Option("5", "--k", help="Supports per episode, comma list (e.g. 4,5)."),
+    k: str = typer.Option(
+        "0,5", "--k", help="Supports per episode, comma list from 0 (the image alone), e.g. 0,1,5."
+    ),
     output: Path = typer.Option(
         ...,
         "-o",

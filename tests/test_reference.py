@@ -119,7 +119,7 @@ def test_converted_data_has_no_oracle() -> None:
 
     ds = make_dataset()
     ds.source = "ycbusr"
-    assert references_for(ds) == ("chance", "centroid")
+    assert references_for(ds) == ("chance", "centroid", "supports")
 
 
 def test_vt_score_runs_a_reference(

@@ -16,9 +16,21 @@ so the leaderboard shows them as rows of their own:
 
   It knows where the object is but not where its mass is: what a model gains over it comes from
   the explorations.
+* ``supports``: the support-reading rule (:mod:`vtmodels.support_rule`): the ``centroid``
+  rule read about a mass estimate that the explorations' outcomes vote for, each support
+  registered to the query by its object mask. The floor for a map that reads its
+  explorations; at k = 0 it is ``centroid``.
 * ``oracle`` (simulated data only): the simulator's success probability at the query's point for
   the query's true configuration and pose, averaged over the trial noise
   (:func:`vtdata.sim.oracle.success_probability`): the best any model can do.
+* ``visible-oracle`` (simulated data only): the oracle averaged over the poses that render the
+  same image (:func:`vtdata.sim.visible.visible_oracle`; a stick's two ends, a cross's four
+  arms): the ceiling for a model that reads its explorations perfectly.
+* ``taught-oracle`` (simulated data, ``seen`` setting only): the visible oracle averaged over
+  the fold's training configurations of the object (:func:`vtdata.sim.visible.taught_oracle`):
+  what the training labels teach about an image, the ceiling for a model that ignores its
+  explorations. Where it lies below ``centroid``, a model that beats that rule takes the
+  difference from its explorations.
 """
 
 from __future__ import annotations
@@ -37,6 +49,7 @@ from vtdata.errors import VtError
 from vtdata.segment import object_mask
 from vtdata.sim.oracle import success_probability
 from vtdata.sim.simulator import Simulator
+from vtdata.sim.visible import taught_oracle, visible_oracle
 from vtdata.splits import Splits
 from vtdata.store import Dataset, affordance_labels
 from vtmodels.results import (
@@ -47,8 +60,10 @@ from vtmodels.results import (
     metrics_from_episodes,
     utc_now,
 )
+from vtmodels.support_rule import episode_centres
 
-REFERENCES = ("chance", "centroid", "oracle")
+REFERENCES = ("chance", "centroid", "supports", "taught-oracle", "visible-oracle", "oracle")
+SIMULATED_ONLY = ("taught-oracle", "visible-oracle", "oracle")
 REFERENCE_BUDGET = "reference"
 
 
@@ -80,10 +95,25 @@ def centroid_scores(
 
 
 def reference_scores(
-    name: str, ds: Dataset, queries: np.ndarray, affordance: Sequence[str], *, seed: int = 0
+    name: str,
+    ds: Dataset,
+    queries: np.ndarray,
+    affordance: Sequence[str],
+    *,
+    seed: int = 0,
+    supports: np.ndarray | None = None,
+    train_index: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Scores of reference ``name`` for query samples [n] asked for ``affordance`` [n]."""
+    """Scores of reference ``name`` for query samples [n] asked for ``affordance`` [n], with
+    the episodes' support samples [n, k] (``supports`` reads them; None: none) and the fold's
+    training samples (``taught-oracle`` needs them)."""
     queries = np.asarray(queries, dtype=np.int64)
+    if name == "supports":
+        held = np.zeros((queries.size, 0), np.int64) if supports is None else supports
+        centres = episode_centres(ds, queries, held)
+        return centroid_scores(
+            ds.point[queries], ds.angle[queries].astype(np.float64), centres, affordance
+        )
     if name == "chance":
         return np.full(queries.size, 0.5)
     if name == "centroid":
@@ -92,18 +122,31 @@ def reference_scores(
         return centroid_scores(
             ds.point[queries], ds.angle[queries].astype(np.float64), centres[inverse], affordance
         )
-    if name == "oracle":
+    if name in SIMULATED_ONLY:
         sim = Simulator.from_dataset(ds)
         unique, inverse = np.unique(queries, return_inverse=True)
-        prob = success_probability(sim, ds, unique, seed=seed)[inverse]
+        if name == "oracle":
+            prob = success_probability(sim, ds, unique, seed=seed)[inverse]
+        elif name == "visible-oracle":
+            prob = visible_oracle(sim, ds, unique)[inverse]
+        else:
+            if train_index is None:
+                raise VtError("the taught oracle needs the fold's training samples")
+            prob = taught_oracle(sim, ds, unique, np.asarray(train_index))[inverse]
         cols = np.array([S.AFFORDANCES.index(a) for a in affordance], dtype=np.int64)
         return prob[np.arange(queries.size), cols]
     raise VtError(f"unknown reference scorer {name!r}: expected one of {', '.join(REFERENCES)}")
 
 
-def references_for(ds: Dataset) -> tuple[str, ...]:
-    """The reference scorers a dataset supports: ``oracle`` on simulated data only."""
-    return REFERENCES if ds.source == "sim" else tuple(r for r in REFERENCES if r != "oracle")
+def references_for(ds: Dataset, setting: str = "seen") -> tuple[str, ...]:
+    """The reference scorers a dataset and setting support: the oracles on simulated data only,
+    the taught oracle in the ``seen`` setting only."""
+    out = (
+        REFERENCES
+        if ds.source == "sim"
+        else tuple(r for r in REFERENCES if r not in SIMULATED_ONLY)
+    )
+    return tuple(r for r in out if r != "taught-oracle" or setting == "seen")
 
 
 def score_reference(
@@ -118,10 +161,12 @@ def score_reference(
 ) -> dict[str, Any]:
     """The results dict (:mod:`vtmodels.results`) of reference ``name`` on the fixed episode
     lists ``episodes`` (by k) of (setting, fold)."""
-    if name not in references_for(ds):
+    if name not in references_for(ds, setting):
         raise VtError(
-            f"reference {name!r} needs a simulated dataset; {ds.name!r} is source {ds.source!r}"
+            f"reference {name!r} needs a simulated dataset (and the taught oracle the seen"
+            f" setting); {ds.name!r} is source {ds.source!r}, setting {setting!r}"
         )
+    train_index = splits.sample_index(ds, setting, fold, "train")
     t0 = time.perf_counter()
     labels_all = affordance_labels(ds.action, ds.outcome)
     records: list[dict[str, Any]] = []
@@ -130,7 +175,10 @@ def score_reference(
         eps = episodes[k].episodes
         queries = np.array([e["query"] for e in eps], dtype=np.int64)
         affordance = [str(e["affordance"]) for e in eps]
-        scores = reference_scores(name, ds, queries, affordance, seed=seed)
+        supports = np.array([e["supports"] for e in eps], dtype=np.int64).reshape(len(eps), k)
+        scores = reference_scores(
+            name, ds, queries, affordance, seed=seed, supports=supports, train_index=train_index
+        )
         cols = np.array([S.AFFORDANCES.index(a) for a in affordance], dtype=np.int64)
         labels = labels_all[queries, cols].astype(np.int64)
         records += episode_records(affordance, [k] * len(eps), scores, labels, queries)
