@@ -67,7 +67,25 @@ def make_batch(
         "support_mask": torch.from_numpy(masks.astype(np.float32)),
         "support_touch": torch.from_numpy(rng.normal(0, 1, (b, k, touch_dim)).astype(np.float32)),
         "support_label": torch.from_numpy(labels),
+        "support_angle": torch.from_numpy(rng.uniform(-np.pi, np.pi, (b, k)).astype(np.float32)),
+        "support_point": torch.from_numpy(points),
+        "support_labels": torch.from_numpy(
+            np.where(np.arange(4) == 2, labels[..., None], 0).astype(np.float32)
+        ),  # every support a push: cw as its label says, the others failed
+        "support_valid": torch.ones(b, k),
+        "query_object": torch.from_numpy(_blob((b,), rng)),
+        "support_object": torch.from_numpy(_blob((b, k), rng)),
     }
+
+
+def _blob(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+    """Object masks float32 [*shape, 88, 88]: a rectangle at a random place."""
+    out = np.zeros((*shape, 88, 88), np.float32)
+    for i in np.ndindex(*shape):
+        x, y = rng.integers(20, 50, 2)
+        w, h = rng.integers(10, 30, 2)
+        out[(*i, slice(y, y + h), slice(x, x + w))] = 1.0
+    return out
 
 
 def tiny_batch_for(model: AffordanceModel, **kw) -> dict[str, torch.Tensor]:

@@ -17,6 +17,7 @@ import torch
 from tests.conftest import make_dataset
 from tests.test_zoo import run_vt
 from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader
+from vtdata.segment import object_mask
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import write_dataset
 from vtdata.touch import TouchStats
@@ -92,12 +93,15 @@ def hand_batch(run: Path, folder: Path, doc: dict[str, Any], affordance: int) ->
         return out.transpose(2, 0, 1).astype(np.float32) / np.float32(255)
 
     rows, cols = np.mgrid[0:88, 0:88].astype(np.float32)
-    images, masks, touch, labels = [], [], [], []
+    images, masks, touch, labels, points, objects, angles = [], [], [], [], [], [], []
     for e in doc["explorations"]:
         full = rgb(folder / e["image"])
         h, w = full.shape[:2]
         x = (e["point"][0] + 0.5) * 88 / w - 0.5
         y = (e["point"][1] + 0.5) * 88 / h - 0.5
+        points.append([x, y])
+        angles.append(e.get("angle", 0.0))
+        objects.append(object_mask(cv2.resize(full, (88, 88), interpolation=cv2.INTER_AREA)))
         disk = (cols - np.float32(x)) ** 2 + (rows - np.float32(y)) ** 2 <= 25
         im = small(full)
         im[:, disk] = np.array([0, 1, 0] if e["success"] else [1, 0, 0], np.float32)[:, None]
@@ -120,8 +124,29 @@ def hand_batch(run: Path, folder: Path, doc: dict[str, Any], affordance: int) ->
         "support_mask": t(np.stack(masks))[None],
         "support_touch": t(np.stack(touch).astype(np.float32))[None],
         "support_label": torch.tensor([labels]),
-        "support_angle": torch.zeros(1, len(labels)),
+        "support_angle": torch.tensor([angles], dtype=torch.float32),
+        "support_point": torch.tensor([points], dtype=torch.float32),
+        # an exploration's success is the asked affordance's; a failure fails every one of the
+        # action's affordances (the file says no more), the other action's are -1
+        "support_labels": t(support_labels(labels, affordance))[None],
+        "support_valid": torch.ones(1, len(labels)),
+        "query_object": t(object_mask(small_rgb(folder / "query.png")).astype(np.float32))[None],
+        "support_object": t(np.stack(objects).astype(np.float32))[None],
     }
+
+
+def support_labels(success: list[float], affordance: int) -> np.ndarray:
+    """[k, 4] labels of explorations that succeeded or failed at ``affordance``."""
+    grasp = affordance == 0
+    out = np.full((len(success), 4), -1.0, np.float32)
+    own = [0] if grasp else [1, 2, 3]
+    out[:, own] = 0.0
+    out[:, affordance] = success
+    return out
+
+
+def small_rgb(path: Path) -> np.ndarray:
+    return cv2.resize(rgb(path), (88, 88), interpolation=cv2.INTER_AREA)
 
 
 def model_map(run: Path, batch: dict) -> np.ndarray:

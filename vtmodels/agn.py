@@ -167,6 +167,20 @@ entry in :mod:`vtmodels.registry`):
   labels all three push maps there (a push that turned cw failed to translate and to turn ccw).
   With one map per affordance the BCE is then the mean over every map the outcome decides
   (:func:`vtmodels.map_loss.decided_bce`; measured in :mod:`vtmodels.recipes`).
+* **The explorations reach the map** (``support_pathway``; ``"registered"`` in the ``agn`` and
+  ``agn-t`` entries, ``"peb"`` the paper's literal PEB alone, entries ``agn-peb`` and
+  ``agn-t-peb``). The PEB's two group means, tiled, leave the map unmoved by its supports on
+  our data: a support is another pose of the object, and what it says is about the hidden mass,
+  not about the pixel it touched. The registered pathway (:mod:`vtmodels.mass_belief`) keeps the
+  PEB and adds: each support registered to the query by its object mask, its line carried into
+  the query's frame, its outcome and touch turned into evidence over where the mass lies, a
+  belief over the query's object cells and its mean ``m``, the head handed each pixel's moment
+  arm about ``m`` (and about the centroid) along its face normal, and the ``centroid`` rule
+  about ``m`` added to the push maps with a learned weight. With k = 0 the belief is uniform
+  and ``m`` is the centroid. Trained with k drawn per episode from 0 to 5
+  (:attr:`vtmodels.train_config.TrainConfig.k_min`), one model serves every k. Each support
+  also predicts the others' outcomes from their moment arms about its own mass estimate
+  (``consistency_weight``), a training signal taken from the explorations alone.
 * **Initialisation.** Not given; He (Kaiming) uniform weights for ReLU and zero biases, drawn
   from an explicit ``torch.Generator`` (:func:`init_parameters`).
 * **The query's point** is the nearest pixel, ``(round(y), round(x))`` clamped into the image,
@@ -186,11 +200,14 @@ from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 from vtdata.touch import MODALITIES, TOUCH_DIM
 from vtmodels.keypoints import KeypointLines, KeypointOffsets, check_keypoints, region_centre
 from vtmodels.map_loss import Batch, add_table_term, decided_bce, pixel_auroc, point_bce
+from vtmodels.mass_belief import N_GEOMETRY, MassBelief
 
 FEATURE_GRID = IMAGE_SIZE // 8  # 88 -> 44 -> 22 -> 11 after three 2x2 max poolings
 QUERY_PATHWAYS = ("spatial", "tiled", "dense")
 NORMS = ("none", "batch")
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
+SUPPORT_PATHWAYS = ("peb", "registered")
+PUSH_HEADS = ("image", "geometry")
 UPSAMPLE_KERNELS = (5, 6)  # kernel + output_padding = 6 doubles the size at stride 2, padding 2
 MAX_CONTEXT = 3  # dilations 1, 2, 4 already span the 11 x 11 grid
 
@@ -216,6 +233,9 @@ class AGNConfig:
     keypoint_lines: int = 0  # signed distances to lines through them, into the dense head
     keypoint_anchor: float = 0.0  # weight of the term pulling keypoint 0 to the object's centre
     label_all_maps: bool = False  # with affordance_heads: the outcome labels every map it decides
+    support_pathway: str = "peb"  # peb (the paper's group means, tiled) | registered (+ mass)
+    consistency_weight: float = 1.0  # registered: weight of the supports' consistency BCE
+    push_head: str = "image"  # registered: push maps from image + geometry | geometry alone
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
@@ -233,6 +253,21 @@ class AGNConfig:
                 "padding 2: use 6 (output_padding 0) or 5 (output_padding 1)"
             )
         check_context(self.context)
+        if self.push_head not in PUSH_HEADS:
+            raise VtError(f"push_head {self.push_head!r} is not one of {', '.join(PUSH_HEADS)}")
+        if self.support_pathway not in SUPPORT_PATHWAYS:
+            raise VtError(
+                f"support_pathway {self.support_pathway!r} is not one of "
+                f"{', '.join(SUPPORT_PATHWAYS)}"
+            )
+        if self.support_pathway == "registered" and (
+            self.query_pathway != "dense" or not self.affordance_heads
+        ):
+            raise VtError(
+                "support_pathway 'registered' needs the dense query pathway and one map per"
+                f" affordance (got query_pathway {self.query_pathway!r}, affordance_heads"
+                f" {self.affordance_heads})"
+            )
         check_keypoints(
             self.keypoints, self.keypoint_lines, self.query_pathway, self.keypoint_anchor
         )
@@ -476,14 +511,19 @@ def tile(vector: torch.Tensor, size: int = FEATURE_GRID) -> torch.Tensor:
     return vector[:, :, None, None].expand(-1, -1, size, size)
 
 
-def group_means(vectors: torch.Tensor, labels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def group_means(
+    vectors: torch.Tensor, labels: torch.Tensor, valid: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean of the positive and of the negative supports' vectors, (B, K, C) -> 2 x (B, C).
 
-    ``pos = sum_i l_i z_i / max(1, sum_i l_i)``, ``neg`` likewise with ``1 - l_i``: an empty group
-    gives the zero vector (no 0/0).
+    ``pos = sum_i v_i l_i z_i / max(1, sum_i v_i l_i)``, ``neg`` likewise with ``1 - l_i``, ``v_i``
+    the support's ``valid`` flag (1 when not given): an empty group gives the zero vector (no
+    0/0).
     """
-    pos_w = labels.to(vectors.dtype)[:, :, None]  # (B, K, 1)
-    neg_w = 1.0 - pos_w
+    label = labels.to(vectors.dtype)[:, :, None]  # (B, K, 1)
+    v = 1.0 if valid is None else valid.to(vectors.dtype)[:, :, None]
+    pos_w = label * v
+    neg_w = (1.0 - label) * v
     pos = (vectors * pos_w).sum(1) / pos_w.sum(1).clamp(min=1.0)
     neg = (vectors * neg_w).sum(1) / neg_w.sum(1).clamp(min=1.0)
     return pos, neg
@@ -529,9 +569,10 @@ class AGN(nn.Module):
         norm = config.norm
         maps = config.n_affordances if config.affordance_heads else 1
         lines = KeypointLines(d, config.keypoints, config.keypoint_lines)
+        registered = config.support_pathway == "registered"
         cnn, fc, head = query_blocks(
             config.query_pathway, config.conv_channels, d, norm, config.upsample_kernel, maps,
-            lines.lines,
+            lines.lines + (N_GEOMETRY if registered else 0),
         )  # fmt: skip
         self.query_cnn, self.query_fc, self.lines = cnn, fc, lines
         self.affordance_mlp = dense(config.n_affordances, d)
@@ -549,7 +590,16 @@ class AGN(nn.Module):
         )
         self.context = ContextBlock(d, config.context, norm)
         self.usb = head
+        # The registered support pathway (vtmodels.mass_belief): supports -> mass -> geometry.
+        self.mass = MassBelief(d if self.touch_mlp else 0, d) if registered else None
+        self.push_head = None
+        if registered and config.push_head == "geometry":  # push maps from the geometry alone
+            self.push_head = nn.Sequential(
+                *dense_per_cell(N_GEOMETRY, d, norm), nn.Conv2d(d, len(AFFORDANCES) - 1, 1)
+            )
         init_parameters(self, generator or torch.Generator().manual_seed(0))
+        if self.mass is not None:
+            self.mass.reset_last()
 
     @property
     def affordances(self) -> tuple[str, ...] | None:
@@ -576,11 +626,13 @@ class AGN(nn.Module):
         features = self.support_cnn(support.flatten(0, 1))  # (B·K, 64, 11, 11)
         features, attention_logits = self.attention(features)  # (B·K, 64, 11, 11), (B·K,1,11,11)
         vision = self.support_fc(features.flatten(1))  # (B·K, 64)
+        touch = None
         if self.touch_mlp is not None:
             touch = self.touch_mlp(batch["support_touch"].flatten(0, 1))  # (B·K, 64)
             vision = torch.cat([vision, touch], 1)  # (B·K, 128)
-        supports = self.support_merge(vision).reshape(b, k, -1)  # (B, K, 64)
-        positive, negative = group_means(supports, batch["support_label"])  # 2 x (B, 64)
+        supports = self.support_merge(vision).reshape(b, k, self.config.feature_dim)  # (B, K, 64)
+        valid = batch.get("support_valid")
+        positive, negative = group_means(supports, batch["support_label"], valid)  # 2 x (B, 64)
 
         # USB: the query map and the two tiled support vectors -> 64 channels -> 1 x 88 x 88.
         fused = torch.cat([query, tile(positive, grid), tile(negative, grid)], 1)  # (B, 192, g, g)
@@ -589,7 +641,21 @@ class AGN(nn.Module):
         else:
             fused = reduce_channels_by_interpolation(fused, self.config.feature_dim)
         fused = self.lines(self.context(fused), offsets)  # (B, 64 + lines, g, g)
+        mass = None
+        if self.mass is not None:  # the supports read through the object's frame
+            touch_k = None if touch is None else touch.reshape(b, k, touch.shape[-1])
+            geometry, rule, mass, consistency = self.mass(batch, touch_k, grid)
+            fused = torch.cat([fused, geometry.to(fused.dtype)], 1)  # (B, 64 + lines + 12, ...)
         maps = self.usb(fused).float()  # (B, 1 or A affordances, 88, 88)
+        if mass is not None:  # the rule's term, at the map's resolution
+            if self.push_head is not None:  # the pushes read no image feature
+                pushes = self.push_head(geometry.to(fused.dtype)).float()  # (B, 3, g, g)
+                size = maps.shape[-2:]
+                pushes = F.interpolate(pushes, size=size, mode="bilinear", align_corners=False)
+                maps = torch.cat([maps[:, :1], pushes], 1)
+            maps = maps + F.interpolate(
+                rule, size=maps.shape[-2:], mode="bilinear", align_corners=False
+            )
         logit = maps
         if self.config.affordance_heads:  # the queried affordance's map
             logit = (maps * batch["affordance"].float()[:, :, None, None]).sum(1, keepdim=True)
@@ -607,6 +673,10 @@ class AGN(nn.Module):
             "keypoints": points,
             "attention": torch.sigmoid(attention).reshape(b, k, IMAGE_SIZE, IMAGE_SIZE),
         }
+        if mass is not None:
+            out["mass"] = mass  # (B, 2) px
+            if consistency is not None:
+                out["support_consistency"] = consistency
         if self.config.keypoint_anchor and "query_table" in batch:  # the object's centre
             out["keypoint_centre"] = region_centre(batch["query_table"], grid)  # (B, 2)
         return out
@@ -625,10 +695,16 @@ class AGN(nn.Module):
         else:
             bce = point_bce(out["logit"], batch)
         mask = batch["support_mask"].float()  # (B, K, 88, 88)
-        attention_mse = ((out["attention"] - mask) ** 2).mean(dim=(2, 3)).sum(1).mean()
+        per_support = ((out["attention"] - mask) ** 2).mean(dim=(2, 3))  # (B, K)
+        if "support_valid" in batch:  # slots an episode left empty carry no attention target
+            per_support = per_support * batch["support_valid"].float()
+        attention_mse = per_support.sum(1).mean()
         loss = bce + self.config.attention_weight * attention_mse
         metrics = {"bce": bce.item(), "attention_mse": attention_mse.item()}
         loss = add_table_term(loss, metrics, out["logit"], batch, self.config.table_weight)
+        if "support_consistency" in out and self.config.consistency_weight:
+            metrics["support_consistency"] = out["support_consistency"].item()
+            loss = loss + self.config.consistency_weight * out["support_consistency"]
         if "keypoint_centre" in out:  # keypoint_anchor, in training (query_table is there)
             anchor = ((out["keypoints"][:, 0].float() - out["keypoint_centre"]) ** 2).sum(-1)
             anchor = anchor.mean()

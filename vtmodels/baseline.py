@@ -131,8 +131,10 @@ class Baseline(nn.Module):
         if self.touch_mlp is not None:
             touch = self.touch_mlp(batch["support_touch"].flatten(0, 1))  # (B·K, 64)
             vision = torch.cat([vision, touch], 1)  # (B·K, 128)
-        supports = self.support_merge(vision).reshape(b, k, -1)  # (B, K, 64)
-        positive, negative = group_means(supports, batch["support_label"])  # 2 x (B, 64)
+        supports = self.support_merge(vision).reshape(b, k, self.config.feature_dim)  # (B, K, 64)
+        positive, negative = group_means(
+            supports, batch["support_label"], batch.get("support_valid")
+        )  # 2 x (B, 64)
         grid = query.shape[-1]
         offsets = self.keypoints(query)  # (B, 2n, g, g): each cell's offset from n keypoints
         supports_tiled = [tile(positive, grid), tile(negative, grid)]

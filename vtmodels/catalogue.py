@@ -12,6 +12,8 @@ MODALITIES: dict[str, str] = {
     "baseline": "ft",
     "agn": "ft",
     "agn-t": "ft+tactile",
+    "agn-peb": "ft",
+    "agn-t-peb": "ft+tactile",
     "agn-tactile": "tactile",
     "agn-vision": "none",
     "agn-t-k5": "ft+tactile",
@@ -29,8 +31,15 @@ MODALITIES: dict[str, str] = {
 DESCRIPTIONS: dict[str, str] = {
     "baseline": "Veres et al. 2020 (reconstruction): vision + F/T, one affordance, no attention;"
     " dense query map",
-    "agn": "AGN, paper III-A: vision + F/T, affordance type input, attention loss; dense query map",
-    "agn-t": "AGN-T, paper III-A: vision + F/T + 48-d tactile; dense query map",
+    "agn": "AGN, paper III-A: vision + F/T, affordance type input, attention loss; dense query"
+    " map; supports registered to the query by their masks and read as a mass belief"
+    " (vtmodels.mass_belief)",
+    "agn-t": "AGN-T, paper III-A: vision + F/T + 48-d tactile; dense query map; registered"
+    " supports read as a mass belief (vtmodels.mass_belief)",
+    "agn-peb": "AGN with the paper's literal support pathway only: support vectors averaged by"
+    " outcome and tiled (ablation)",
+    "agn-t-peb": "AGN-T with the paper's literal support pathway only: support vectors averaged"
+    " by outcome and tiled (ablation)",
     "agn-tactile": "AGN with vision + 48-d tactile only (ablation)",
     "agn-vision": "AGN with vision only, no touch input (ablation)",
     "agn-t-k5": "AGN-T-spatial with ConvTranspose kernel 5 + output_padding 1 instead of kernel 6",

@@ -21,8 +21,13 @@ AffordanceModel = AGN | Baseline  # both: .config, .affordances, forward(batch),
 
 MODELS: dict[str, tuple[type[AffordanceModel], ModelConfig]] = {
     "baseline": (Baseline, BaselineConfig()),
-    "agn": (AGN, AGNConfig(modality="ft")),
-    "agn-t": (AGN, AGNConfig(modality="ft+tactile")),
+    "agn": (AGN, AGNConfig(modality="ft", support_pathway="registered", push_head="geometry")),
+    "agn-t": (
+        AGN,
+        AGNConfig(modality="ft+tactile", support_pathway="registered", push_head="geometry"),
+    ),
+    "agn-peb": (AGN, AGNConfig(modality="ft")),
+    "agn-t-peb": (AGN, AGNConfig(modality="ft+tactile")),
     "agn-tactile": (AGN, AGNConfig(modality="tactile")),
     "agn-vision": (AGN, AGNConfig(modality="none")),
     "agn-t-k5": (

@@ -219,6 +219,7 @@ def _train(
         seed=cfg.seed,
         table_margin=table_margin(config),
         turns=cfg.augment,
+        k_min=cfg.k_min,
     )
     test_loader = _test_loader(
         ds, test_index, cfg, config.modality, stats, affordances, table_margin(config)
@@ -242,6 +243,7 @@ def _train(
         "config": config_to_dict(config),
         "modality": config.modality,
         "k": cfg.k,
+        "k_min": cfg.k_min,
         "affordances": affordances,
         "touch_stats": stats.to_dict(),
         "dataset": ds.name,

@@ -29,7 +29,9 @@ class TrainConfig:
     affordances: tuple[str, ...] | None = None  # None: every affordance the data has
     setting: str = "seen"  # seen | unseen
     fold: int = 0
-    k: int = 5  # supports per episode
+    k: int = 5  # supports per episode (at most; see k_min)
+    k_min: int = 0  # each training episode keeps k_min..k supports, drawn per episode, so one
+    # model serves every k from k_min to k (k = 0: the image alone)
     epochs: int = 1000  # the paper's figure; see vt eval's budgets for what fits a laptop
     max_steps: int | None = None  # stop after this many optimiser steps in all (None: no cap)
     max_steps_per_epoch: int | None = None  # at most this many batches per epoch (None: all)
@@ -60,6 +62,8 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "k"):
             if getattr(self, name) < 1:
                 raise VtError(f"{name} = {getattr(self, name)}: expected at least 1")
+        if not 0 <= self.k_min <= self.k:
+            raise VtError(f"k_min = {self.k_min}: expected 0 to k = {self.k}")
         for name in ("max_steps", "max_steps_per_epoch"):
             v = getattr(self, name)
             if v is not None and v < 1:

@@ -123,6 +123,18 @@ NOTES: dict[str, RecipeNotes] = {
         PAPER,
         _TRAIN_AGN.format(name="agn-vision"),
     ),
+    "agn-peb": RecipeNotes(
+        "",
+        "III-A (the literal Previous Explorations Block alone, ablation)",
+        PAPER,
+        _TRAIN_AGN.format(name="agn-peb"),
+    ),
+    "agn-t-peb": RecipeNotes(
+        "",
+        "III-A (the literal Previous Explorations Block alone, ablation)",
+        PAPER,
+        _TRAIN_AGN.format(name="agn-t-peb"),
+    ),
     "agn-t-k5": RecipeNotes(
         "",
         "III-A (USB variant)",
