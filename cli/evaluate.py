@@ -82,7 +82,10 @@ def eval_command(
     ),
     settings: str = typer.Option("seen,unseen", "--settings", help="seen, unseen, or both."),
     k: str = typer.Option(
-        "5", "--k", help="Supports (previous explorations) per episode, e.g. 4,5."
+        "0,5",
+        "--k",
+        help="Supports (previous explorations) per episode, comma list from 0 (the image alone)"
+        " to 5; one model trained once serves every k.",
     ),
     budget: str = typer.Option("cpu", "--budget", help=f"Named training budget. {_BUDGET_HELP}."),
     epochs: int = typer.Option(None, "--epochs", help="Training epochs (overrides the budget)."),

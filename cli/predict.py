@@ -16,13 +16,14 @@ def predict(
     image: Path = typer.Argument(
         ..., help="Query image of the object (any size; resized to 88 x 88, area interpolation)."
     ),
-    explorations: Path = typer.Option(
-        ...,
+    explorations: Path | None = typer.Option(
+        None,
         "--explorations",
         "-e",
         help="EXP.json: the previous explorations, each {image, point [x, y] px in that image, "
         "success true/false, ft [6] N and N·m, tactile [3, 48] or [48] N, angle rad (optional)}; "
-        "relative image paths resolve against the file's folder.",
+        "relative image paths resolve against the file's folder. Without it: the map before the "
+        "first exploration (k = 0, the image alone).",
     ),
     out: Path = typer.Option(
         ...,
@@ -69,7 +70,8 @@ def predict(
     for note in pred.notes:
         typer.echo(f"note: {note}")
     w, h = files.size
-    typer.echo(f"wrote {files.overlay} ({w}x{h} px), {files.raw_map}, {files.supports}")
+    shown = f", {files.supports}" if files.supports is not None else ""
+    typer.echo(f"wrote {files.overlay} ({w}x{h} px), {files.raw_map}{shown}")
 
 
 def explorations(

@@ -31,7 +31,7 @@ class EvalConfig:
 
     models: tuple[str, ...] = ("baseline", "agn", "agn-t")
     settings: tuple[str, ...] = SETTINGS
-    ks: tuple[int, ...] = (5,)
+    ks: tuple[int, ...] = (0, 5)
     n_folds: int = 5
     only_folds: tuple[int, ...] | None = None  # run these folds of the split only (None: all)
     budget: str = "cpu"
@@ -63,8 +63,11 @@ class EvalConfig:
                 raise VtError(f"setting {s!r} is unknown: expected seen or unseen")
         if not self.settings:
             raise VtError("no setting selected: expected seen, unseen or both")
-        if not self.ks or min(self.ks) < 1:
-            raise VtError(f"--k {','.join(map(str, self.ks))}: expected one or more k >= 1")
+        if not self.ks or min(self.ks) < 0:
+            raise VtError(
+                f"--k {','.join(map(str, self.ks))}: expected one or more k >= 0 (0: the image"
+                " alone)"
+            )
         if self.jobs < 1:
             raise VtError(f"--jobs {self.jobs}: expected at least 1")
         if self.only_folds is not None and not (
@@ -113,7 +116,8 @@ class EvalConfig:
 
     @property
     def train_k(self) -> int:
-        return max(self.ks)
+        """Supports per training episode at most (each episode keeps 0..train_k of them)."""
+        return max(1, *self.ks)
 
     @property
     def fold_ids(self) -> tuple[int, ...]:

@@ -23,7 +23,8 @@ The layout of a results folder::
     RESULTS/episodes/seen_fold0_k5.json        the fixed evaluation episodes
     RESULTS/runs/agn-t/seen/fold0/             the training run (checkpoints, curve)
     RESULTS/agn-t_seen_fold0.result.json       the results file
-    RESULTS/leaderboard.csv, RESULTS/roc_<dataset>_<setting>.png
+    RESULTS/leaderboard.csv, RESULTS/roc_<dataset>_<setting>.png,
+    RESULTS/auroc_k_<dataset>_<setting>.png (AUROC against k)
 
 Re-running the same command skips every (model, setting, fold) whose results file exists and was
 made with the same data, split, episodes and budget (a finished fold is never recomputed); an
@@ -96,7 +97,7 @@ from vtmodels.results import (
     result_file_name,
     write_result,
 )
-from vtmodels.roc import plot_roc_curves
+from vtmodels.roc import plot_k_curves, plot_roc_curves
 from vtmodels.scoring import eval_episodes, score_run
 from vtmodels.train import train
 from vtmodels.train_config import TrainConfig
@@ -333,7 +334,7 @@ def _write_references(
 ) -> None:
     """The reference rows (:mod:`vtmodels.reference`) of one (setting, fold), on its episodes;
     a file already there for the same split and episodes is kept."""
-    for name in references_for(ds):
+    for name in references_for(ds, setting):
         path = out_dir / result_file_name(name, setting, fold)
         if path.exists():
             try:
@@ -458,7 +459,7 @@ def collect(out_dir: str | os.PathLike[str]) -> EvalSummary:
     df = rows_from_results(results)
     csv_path = out / LEADERBOARD_FILE
     write_csv(df, csv_path)
-    plots = plot_roc_curves(results, out)
+    plots = plot_roc_curves(results, out) + plot_k_curves(results, out)
     undefined = [
         (r["model"], r["setting"], int(r["fold"]), m["affordance"], int(m["k"]))
         for r in results

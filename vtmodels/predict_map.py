@@ -274,12 +274,13 @@ def predict_explorations(
 def predict_map(
     run: str | os.PathLike[str],
     image: str | os.PathLike[str],
-    explorations: str | os.PathLike[str],
+    explorations: str | os.PathLike[str] | None,
     affordance: str | None = None,
     device: str = "cpu",
 ) -> AffordancePrediction:
     """Load the checkpoint at ``run``, read the query ``image`` and the EXP.json file
-    ``explorations``, and predict the map of ``affordance`` (default: the checkpoint's first).
+    ``explorations`` (None: no explorations, the map from the image alone), and predict the map
+    of ``affordance`` (default: the checkpoint's first).
 
     Checked before anything runs: the checkpoint (VtCheckpointError), the affordance, the image
     and every exploration (VtPredictError), each with one line naming the file and the field.
@@ -288,12 +289,15 @@ def predict_map(
     name = str(meta.get("model", ""))
     chosen = choose_affordance(affordance, checkpoint_affordances(model, meta), str(run))
     query = to_model_size(read_image(image, what="query image"))
-    found = read_explorations(explorations)
+    found = [] if explorations is None else read_explorations(explorations)
     pred = predict_explorations(model, stats, query, found, chosen, model_name=name)
-    trained_k = meta.get("k")
-    if isinstance(trained_k, int) and trained_k != len(found):
+    trained_k, k_min = meta.get("k"), meta.get("k_min", meta.get("k"))
+    if isinstance(trained_k, int) and not (
+        (k_min if isinstance(k_min, int) else trained_k) <= len(found) <= trained_k
+    ):
+        trained = f"{k_min}..{trained_k}" if k_min != trained_k else f"{trained_k}"
         pred.notes.append(
-            f"the checkpoint was trained with k = {trained_k} explorations; this map uses "
+            f"the checkpoint was trained with k = {trained} explorations; this map uses "
             f"{len(found)}"
         )
     if not math.isfinite(pred.peak):
@@ -311,7 +315,7 @@ class PredictionFiles:
 
     overlay: Path
     raw_map: Path
-    supports: Path
+    supports: Path | None  # None: no explorations, nothing to show
     size: tuple[int, int]  # overlay (width, height) px
 
 
@@ -359,18 +363,17 @@ def write_prediction(
 ) -> PredictionFiles:
     """Write ``MAP.png`` (the overlay, :func:`render_overlay`), ``MAP.npy`` (the raw float32
     [88, 88] map) and ``MAP.explorations.png`` (the support images as the model saw them, side by
-    side at the same scale). All three are written to temporary files first and renamed only
-    when every one is complete."""
+    side at the same scale; not written without explorations). All are written to temporary
+    files first and renamed only when every one is complete."""
     if scale < 1 or scale > 64:
         raise VtPredictError(f"--scale {scale}: expected an integer from 1 to 64")
     if not 0.0 <= alpha <= 1.0:
         raise VtPredictError(f"--alpha {alpha}: expected a weight in [0, 1]")
     png, npy, strip = output_paths(out)
     picture = render_overlay(pred, scale, alpha, normalize)
-    blobs = {
-        png: overlay.encode_png(picture),
-        strip: overlay.encode_png(overlay.tile_row(list(pred.support_images), scale)),
-    }
+    blobs = {png: overlay.encode_png(picture)}
+    if len(pred.support_images):
+        blobs[strip] = overlay.encode_png(overlay.tile_row(list(pred.support_images), scale))
     png.parent.mkdir(parents=True, exist_ok=True)
     temps: dict[Path, Path] = {}
     try:
@@ -386,4 +389,5 @@ def write_prediction(
         for tmp in temps.values():
             tmp.unlink(missing_ok=True)
         raise
-    return PredictionFiles(png, npy, strip, (picture.shape[1], picture.shape[0]))
+    shown = strip if strip in blobs else None
+    return PredictionFiles(png, npy, shown, (picture.shape[1], picture.shape[0]))

@@ -107,3 +107,62 @@ def _draw_panel(ax: Any, by_model: Mapping[str, list[Any]], colors: Mapping[str,
     ax.set_ylabel("true positive rate")
     ax.set_aspect("equal")
     ax.legend(loc="lower right", fontsize=7)
+
+
+def k_curve_file_name(dataset: str, setting: str) -> str:
+    """``auroc_k_sim-vtgp_seen.png``."""
+    return f"auroc_k_{dataset}_{setting}.png"
+
+
+def plot_k_curves(
+    results: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[str], dpi: int = 110
+) -> list[Path]:
+    """Write one PNG per (dataset, setting) of ``results`` that draws AUROC against k (the
+    number of previous explorations): one panel per affordance, one line per model or
+    reference row at the mean over its folds, the band its fold sd. Only a (dataset, setting)
+    scored at two or more k is drawn; returns the paths."""
+    out = Path(out_dir)
+    # (dataset, setting) -> affordance -> model -> k -> [AUROC per fold]
+    tree: dict[tuple[str, str], dict[str, dict[str, dict[int, list[float]]]]] = {}
+    for r in results:
+        panels = tree.setdefault((str(r["dataset"]), str(r["setting"])), {})
+        for m in r["metrics"]:
+            if m.get("metric", "auroc") != "auroc":
+                continue
+            by_k = panels.setdefault(str(m["affordance"]), {}).setdefault(str(r["model"]), {})
+            by_k.setdefault(int(m["k"]), []).append(float(m["value"]))
+    paths = []
+    for (dataset, setting), panels in sorted(
+        tree.items(), key=lambda kv: (kv[0][0], SETTING_ORDER.index(kv[0][1]))
+    ):
+        ks = {k for by_model in panels.values() for by_k in by_model.values() for k in by_k}
+        if len(ks) < 2:
+            continue
+        affordances = sorted(panels, key=lambda a: S.AFFORDANCES.index(a))
+        cycle = rcParams["axes.prop_cycle"].by_key()["color"]
+        models = sorted({m for by_model in panels.values() for m in by_model}, key=_model_key)
+        colors = {m: cycle[i % len(cycle)] for i, m in enumerate(models)}
+        fig = Figure(figsize=(3.4 * len(affordances), 3.6), dpi=dpi)
+        FigureCanvasAgg(fig)
+        axes = fig.subplots(1, len(affordances), squeeze=False)[0]
+        for ax, affordance in zip(axes, affordances, strict=True):
+            for model in sorted(panels[affordance], key=_model_key):
+                by_k = panels[affordance][model]
+                xs = sorted(by_k)
+                mean = np.array([np.nanmean(by_k[k]) for k in xs])
+                sd = np.array([np.nanstd(by_k[k], ddof=1) if len(by_k[k]) > 1 else 0 for k in xs])
+                ax.plot(xs, mean, marker="o", ms=3, color=colors[model], label=model)
+                ax.fill_between(xs, mean - sd, mean + sd, color=colors[model], alpha=0.12)
+            ax.set_title(affordance, fontsize=10)
+            ax.set_xlabel("k (previous explorations)")
+            ax.set_ylabel("AUROC (mean over folds)")
+            ax.set_xticks(sorted(ks))
+            ax.legend(loc="lower right", fontsize=7)
+        fig.suptitle(f"{dataset}, {setting}: AUROC against k, fold sd shaded", fontsize=10)
+        fig.tight_layout()
+        path = out / k_curve_file_name(dataset, setting)
+        out.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png")
+        paths.append(path)
+    return paths
