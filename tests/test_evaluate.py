@@ -127,7 +127,7 @@ def test_budgets_resolve_and_are_recorded() -> None:
         ({"models": ("agn", "nope")}, "unknown model 'nope'"),
         ({"budget": "huge"}, "budget 'huge' is unknown"),
         ({"settings": ("both",)}, "setting 'both' is unknown"),
-        ({"ks": (0,)}, "expected one or more k >= 1"),
+        ({"ks": (-1,)}, "expected one or more k >= 0"),
         ({"jobs": 0}, "--jobs 0"),
     ],
 )
@@ -229,13 +229,16 @@ def test_vt_eval_end_to_end_resume_and_determinism(
     with (out / "leaderboard.csv").open(newline="") as f:
         rows = list(csv.reader(f))
     assert rows[0][: len(DESIGN_COLUMNS)] == DESIGN_COLUMNS
-    # baseline: grasp x 2 settings; agn-t: 4 affordances x 2 settings; one k; and the three
-    # reference rows (chance, centroid, oracle) of every affordance and setting
+    # baseline: grasp x 2 settings; agn-t: 4 affordances x 2 settings; one k; and the reference
+    # rows of every affordance and setting: chance, centroid, supports, visible-oracle and oracle,
+    # and in the seen setting taught-oracle
     models = [r[0] for r in rows[1:]]
     assert len([m for m in models if m in ("baseline", "agn-t")]) == 2 + 8
-    assert sorted(set(models) - {"baseline", "agn-t"}) == ["centroid", "chance", "oracle"]
-    assert len(models) == 2 + 8 + 3 * 8
-    assert len(list(out.glob("*.result.json"))) == (2 + 3) * 2 * 5
+    assert sorted(set(models) - {"baseline", "agn-t"}) == [
+        "centroid", "chance", "oracle", "supports", "taught-oracle", "visible-oracle",
+    ]  # fmt: skip
+    assert len(models) == 2 + 8 + 6 * 4 + 5 * 4
+    assert len(list(out.glob("*.result.json"))) == (2 + 6) * 5 + (2 + 5) * 5
     assert sorted(p.name for p in out.glob("roc_*.png")) == [
         "roc_sim-vtgp_seen.png",
         "roc_sim-vtgp_unseen.png",

@@ -43,8 +43,10 @@ def square_batch(rng: np.random.Generator, b: int, touch_dim: int) -> dict[str, 
     corner = rng.integers(0, 88 - SIDE_PX + 1, (b, 2))  # (x, y) of the top-left pixel
     inside = np.arange(b) % 2 == 0
     points = np.empty((b, 2), np.float32)
+    square = np.zeros((b, 88, 88), np.float32)
     for i, (x, y) in enumerate(corner):
         image[i, :, y : y + SIDE_PX, x : x + SIDE_PX] = 1.0
+        square[i, y : y + SIDE_PX, x : x + SIDE_PX] = 1.0
         while True:  # a pixel inside (or outside) the square, uniformly
             p = rng.integers(0, 88, 2)
             if bool(((corner[i] <= p) & (p < corner[i] + SIDE_PX)).all()) == inside[i]:
@@ -59,6 +61,13 @@ def square_batch(rng: np.random.Generator, b: int, touch_dim: int) -> dict[str, 
         "support_mask": torch.zeros(b, K, 88, 88),
         "support_touch": torch.from_numpy(rng.normal(0, 1, (b, K, touch_dim)).astype(np.float32)),
         "support_label": torch.from_numpy(rng.integers(0, 2, (b, K)).astype(np.float32)),
+        # the registered support pathway's inputs: the square is the object, the support an
+        # uninformative grasp somewhere on a plain table
+        "query_object": torch.from_numpy(square),
+        "support_object": torch.zeros(b, K, 88, 88),
+        "support_point": torch.from_numpy(rng.uniform(0, 87, (b, K, 2)).astype(np.float32)),
+        "support_angle": torch.zeros(b, K),
+        "support_labels": torch.tensor([[0.0, -1.0, -1.0, -1.0]]).repeat(b, K, 1),
     }
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 
@@ -147,7 +148,7 @@ def test_literal_channel_interpolation_keeps_every_third_channel() -> None:
 
 
 def test_loss_matches_an_independent_computation() -> None:
-    model = build_tiny("agn-t", attention_weight=0.7)
+    model = build_tiny("agn-t", attention_weight=0.7, consistency_weight=0.0)  # eq. 1 alone
     batch = make_batch(b=2, k=3, seed=4)
     with torch.no_grad():
         out = model(batch)
@@ -166,6 +167,15 @@ def test_loss_matches_an_independent_computation() -> None:
     expected = bce + 0.7 * mse.sum(axis=1).mean()
     assert float(loss) == pytest.approx(expected, rel=1e-5)
     assert metrics["bce"] == pytest.approx(bce, rel=1e-5)
+    with torch.no_grad():  # the supports' consistency term adds its weight times itself
+        checked = build_tiny("agn-t", attention_weight=0.7, consistency_weight=0.3)
+        out = checked(batch)
+        loss, metrics = checked.loss(batch)
+    term = float(out["support_consistency"])
+    assert metrics["support_consistency"] == pytest.approx(term, rel=1e-6)
+    assert float(loss) == pytest.approx(
+        metrics["bce"] + 0.7 * metrics["attention_mse"] + 0.3 * term
+    )
 
 
 @pytest.mark.parametrize("name", ["agn-t", "baseline"])
@@ -282,8 +292,11 @@ def test_registry_names_and_errors() -> None:
         AGNConfig(upsample_kernel=4)
     with pytest.raises(VtError, match="modality"):
         build_model("agn", modality="sound")
-    assert canonical_name("agn", AGNConfig(modality="ft+tactile")) == "agn-t"
-    assert canonical_name("agn", AGNConfig(modality="ft", attention_weight=2.0)) == "agn"
+    agn = MODELS["agn"][1]
+    assert isinstance(agn, AGNConfig)
+    assert canonical_name("agn", dataclasses.replace(agn, modality="ft+tactile")) == "agn-t"
+    assert canonical_name("agn", AGNConfig(modality="ft+tactile")) == "agn-t-peb"
+    assert canonical_name("agn", dataclasses.replace(agn, attention_weight=2.0)) == "agn"
 
 
 @pytest.mark.parametrize("name", list(MODELS))
@@ -348,7 +361,7 @@ def test_dense_query_features_shift_with_the_image_in_2_px_steps() -> None:
 def test_affordance_heads_read_the_queried_affordances_map() -> None:
     """With ``affordance_heads`` the USB draws one map per affordance and the output is the
     queried one's: the same logits as the head's channel, for every affordance of a batch."""
-    model = build_tiny("agn", affordance_heads=True).eval()
+    model = build_tiny("agn-peb", affordance_heads=True).eval()
     batch = tiny_batch_for(model, b=4, seed=2)
     batch["affordance"] = torch.eye(4)
     with torch.no_grad():
@@ -359,6 +372,11 @@ def test_affordance_heads_read_the_queried_affordances_map() -> None:
     assert heads["out"].shape == (4, 4, 88, 88)
     for a in range(4):
         assert torch.equal(got[a, 0], heads["out"][a, a].float())
+    registered = build_tiny("agn").eval()  # its maps add the push head and the rule's term
+    with torch.no_grad():
+        out = registered(batch)
+    for a in range(4):
+        assert torch.equal(out["logit"][a, 0], out["logits"][a, a])
 
 
 def test_pixel_auroc_is_sklearns_with_ties() -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from vtdata.registration import mask_centroids, register, to_query_frame
@@ -123,3 +124,28 @@ def test_the_rule_puts_the_mass_where_two_pushes_agree() -> None:
                              labels[:, :0])[0]  # fmt: skip
     ys, xs = np.nonzero(shape)
     np.testing.assert_allclose(no_votes, [xs.mean(), ys.mean()], atol=1e-6)
+
+
+def test_each_support_checks_the_others_by_hand() -> None:
+    # One episode, two pushes straight down (+y), one rotation each. Support 0 at x = 40
+    # turned cw, support 1 at x = 50 turned ccw; the others' estimates are (30, 44) for
+    # support 0 and (60, 44) for support 1. t = tau / 10 px about them: tau = (p - m)_x * 1, so
+    # t0 = (40 - 30) / 10 = 1 and t1 = (50 - 60) / 10 = -1. With scales 1 and biases 0 the
+    # logits are (-|t|, -|t|, t, -t) for (grasp, translate, cw, ccw); grasp is not the pushes'
+    # action (-1) and is left out.
+    module = MassBelief(0, 8)
+    points = torch.tensor([[[[40.0, 30.0]], [[50.0, 30.0]]]])  # (B, K, R, 2)
+    angles = torch.full((1, 2, 1), math.pi / 2)
+    weight = torch.ones(1, 2, 1)
+    others = torch.tensor([[[30.0, 44.0], [60.0, 44.0]]])
+    labels = torch.tensor([[[-1.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 1.0]]])
+    got = module._consistency(points, angles, weight, others, labels, torch.ones(1, 2))
+
+    def bce(logit: float, y: float) -> float:
+        p = 1 / (1 + math.exp(-logit))
+        return -(y * math.log(p) + (1 - y) * math.log(1 - p))
+
+    # support 0: translate -1 (no), cw 1 (yes), ccw -1 (no); support 1: translate -1 (no),
+    # cw -1 (no), ccw 1 (yes)
+    terms = [bce(-1, 0), bce(1, 1), bce(-1, 0), bce(-1, 0), bce(-1, 0), bce(1, 1)]
+    assert float(got.detach()) == pytest.approx(sum(terms) / 6, rel=1e-5)

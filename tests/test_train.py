@@ -125,7 +125,7 @@ def test_tiny_agn_t_loss_falls_on_a_tiny_sim_dataset() -> None:
     optimizer = torch.optim.Adam(model.parameters(), lr=5e-3)
     device = torch.device("cpu")
     before = evaluate_loss(model, fixed, device=device)
-    for epoch in range(2):
+    for epoch in range(3):
         data.set_epoch(epoch)
         train_one_epoch(model, episode_loader(data, 8, True, 0), optimizer, device=device)
     data.set_epoch(0)

@@ -58,14 +58,9 @@ operations. Safe with several DataLoader workers (:func:`episode_loader`), which
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
-import os
 import random
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -74,7 +69,7 @@ from torch.utils.data import DataLoader, Sampler, default_collate
 from torch.utils.data import Dataset as TorchDataset
 
 from vtdata import schema as S
-from vtdata.atomic import write_text_atomic
+from vtdata.episode_list import EpisodeList
 from vtdata.errors import VtError
 from vtdata.flips import (
     MIRRORED_AFFORDANCE,
@@ -87,7 +82,6 @@ from vtdata.flips import (
 )
 from vtdata.protocol import closing_axis
 from vtdata.segment import object_mask, table_masks
-from vtdata.splits import canonical_json
 from vtdata.store import Dataset, affordance_labels, disk_masks, exploration_masks
 from vtdata.touch import TOUCH_DIM, TouchStats, as_index, check_modality, touch_vectors
 
@@ -95,98 +89,6 @@ log = logging.getLogger(__name__)
 
 POSITIVE_RGB = (0.0, 1.0, 0.0)  # support succeeded for the queried affordance
 NEGATIVE_RGB = (1.0, 0.0, 0.0)  # support failed for the queried affordance
-EPISODES_FORMAT = 1
-
-
-# --------------------------------------------------------------------------------------------
-# Episode lists
-
-
-@dataclass(frozen=True)
-class EpisodeList:
-    """A fixed list of episodes: ``{"query": int, "supports": [int] * k, "affordance": str}``.
-
-    Sample indices refer to the dataset (``/samples`` rows). ``meta`` records what the list was
-    made for (dataset and split sha256, setting, fold). ``sha256`` is the hex sha256 of the
-    canonical JSON (sorted keys, no spaces) of :meth:`to_dict` without the ``sha256`` key.
-    """
-
-    episodes: list[dict[str, Any]]
-    k: int
-    seed: int = 0
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.episodes)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "vt_episodes": EPISODES_FORMAT,
-            "k": self.k,
-            "seed": self.seed,
-            "meta": self.meta,
-            "episodes": self.episodes,
-        }
-
-    @property
-    def sha256(self) -> str:
-        return hashlib.sha256(canonical_json(self.to_dict())).hexdigest()
-
-    def to_json(self) -> str:
-        """The file's text: canonical JSON with its ``sha256``, one line, newline-terminated."""
-        d = self.to_dict()
-        d["sha256"] = self.sha256
-        return canonical_json(d).decode("utf-8") + "\n"
-
-    @classmethod
-    def from_json(cls, text: str, source: str = "episode list") -> EpisodeList:
-        """Parse and verify (format, fields, sha256); errors name ``source`` and the field."""
-        try:
-            d = json.loads(text)
-        except ValueError as e:
-            raise VtError(f"{source}: not valid JSON ({e})") from None
-        if not isinstance(d, dict) or d.get("vt_episodes") != EPISODES_FORMAT:
-            raise VtError(f"{source}: field vt_episodes is missing or not {EPISODES_FORMAT}")
-        for key, kind in (("k", int), ("seed", int), ("meta", dict), ("episodes", list)):
-            if not isinstance(d.get(key), kind):
-                raise VtError(f"{source}: field {key} is missing or not a {kind.__name__}")
-        k = d["k"]
-        for i, ep in enumerate(d["episodes"]):
-            ok = (
-                isinstance(ep, dict)
-                and set(ep) == {"query", "supports", "affordance"}
-                and isinstance(ep["query"], int)
-                and isinstance(ep["supports"], list)
-                and len(ep["supports"]) == k
-                and all(isinstance(s, int) for s in ep["supports"])
-                and ep["affordance"] in S.AFFORDANCES
-            )
-            if not ok:
-                raise VtError(
-                    f"{source}: field episodes[{i}] is {ep!r}, expected"
-                    f" {{'query': int, 'supports': [int] * {k}, 'affordance': one of"
-                    f" {', '.join(S.AFFORDANCES)}}}"
-                )
-        out = cls(episodes=d["episodes"], k=k, seed=d["seed"], meta=d["meta"])
-        if "sha256" in d and d["sha256"] != out.sha256:
-            raise VtError(
-                f"{source}: field sha256 is {d['sha256']}, but the content hashes to {out.sha256}:"
-                " the file was edited or corrupted; make it again"
-            )
-        return out
-
-    def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write :meth:`to_json` to ``path`` atomically (temporary file + rename)."""
-        return write_text_atomic(Path(path), self.to_json())
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> EpisodeList:
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as e:
-            raise VtError(f"{path}: cannot read the episode list ({e})") from None
-        return cls.from_json(text, source=str(path))
 
 
 def _affordance_indices(ds: Dataset, affordances: Sequence[str] | None) -> list[int]:

@@ -35,9 +35,9 @@ from torch import nn
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES
 from vtdata.touch import MODALITIES, TOUCH_DIM
-from vtmodels.agn import (
+from vtmodels.agn import UPSAMPLE_KERNELS
+from vtmodels.blocks import (
     FEATURE_GRID,
-    UPSAMPLE_KERNELS,
     ContextBlock,
     ImageCNN,
     check_context,

@@ -25,7 +25,7 @@ physics does (DESIGN section 7; Push-Net's centre-of-mass estimate, Li, Hsu and 
    16 px`` and its square) and their
    coefficients ``c(z)`` an MLP of the support's outcome and its touch embedding ``z`` (the
    AGN's touch MLP): how far from its line a push's torque says the mass lies. The last layer
-   starts at zero, so an untrained pathway is the rule.
+   starts near zero, so an untrained pathway is the rule.
 3. **Belief.** ``b = softmax_x(sum_supports valid * e(x) + log o(x))`` over the query's object
    cells ``o``, and the mass estimate ``m = sum_x b(x) x``. With no supports (k = 0) ``b`` is
    uniform over the object and ``m`` its centroid ``c``.
@@ -44,8 +44,19 @@ physics does (DESIGN section 7; Push-Net's centre-of-mass estimate, Li, Hsu and 
    describes, and 0 for grasp, whose outcome also turns on the stroke and the fingers' contact
    (the ``centroid`` rule scores 0.71 there). The map's layers learn what the rule misses; the
    table farther away is theirs alone.
-
-6. **Each support checks the others** (training). The belief from every support but ``i``
+6. **Push maps from the geometry** (``AGNConfig.push_head = "geometry"``, the ``agn`` and
+   ``agn-t`` entries). In the ``seen`` setting a held-out configuration looks like the
+   training configurations of its object, whose hidden weights are elsewhere: what the
+   training labels teach about an image is worse than the ``centroid`` rule on the pushes (the
+   ``taught-oracle`` reference row). So the push maps are drawn by a per-cell MLP over the 14
+   geometry channels alone (the moment arms, offsets, the near-object and object cells), and
+   only the grasp map reads the image's features. On sim-vtgp (AGN-T, seen, narrow recipe, 400
+   steps, fp32, one thread), translate / cw / ccw at k = 5: fold 0 0.877 / 0.895 / 0.905 with
+   the geometry head and 0.911 / 0.899 / 0.902 with the image's features; fold 1 0.903 / 0.898
+   / 0.925 with the geometry head (0.861 / 0.878 / 0.923 with the image's features, before
+   step 7 and the quadratic basis were added). The support-reading rule scores 0.901 / 0.904 /
+   0.931 and 0.867 / 0.887 / 0.897 on those folds.
+7. **Each support checks the others** (training). The belief from every support but ``i``
    gives a mass estimate ``m_-i``, and support ``i``'s own outcome is predicted from its moment
    arm about it, ``t = sum_r w_r tau_r(m_-i)``: logits ``s_a t`` for cw, ``-s_a t`` for ccw and
    ``-s_a |t| + b_a`` for translate and grasp, ``s, b`` learned. The BCE of those predictions
@@ -132,24 +143,28 @@ def face_normals(masks: torch.Tensor) -> torch.Tensor:
     the points (the rest at corners).
     """
     r = int(3 * NORMAL_BLUR_PX)
-    x = torch.arange(-r, r + 1, dtype=torch.float32, device=masks.device)
+    # in float64, and 0 where the mask is flat: the normals do not depend on the batch's size
+    x = torch.arange(-r, r + 1, dtype=torch.float64, device=masks.device)
     g = torch.exp(-(x**2) / (2 * NORMAL_BLUR_PX**2))
     g = g / g.sum()
-    m = masks.float()[:, None]
+    m = masks.double()[:, None]
     m = F.conv2d(F.pad(m, (r, r, 0, 0)), g.view(1, 1, 1, -1))
     m = F.conv2d(F.pad(m, (0, 0, r, r)), g.view(1, 1, -1, 1))[:, 0]  # (B, H, W)
     gx = F.pad((m[:, :, 2:] - m[:, :, :-2]) / 2, (1, 1, 0, 0))
     gy = F.pad((m[:, 2:, :] - m[:, :-2, :]) / 2, (0, 0, 1, 1))
-    alpha = torch.atan2(gy, gx)
     mag = torch.hypot(gx, gy)
+    flat = mag < 1e-6
+    alpha = torch.where(flat, torch.zeros_like(mag), torch.atan2(gy, gx))
+    mag = torch.where(flat, torch.zeros_like(mag), mag)
     psi = (
         torch.atan2(
             (mag * torch.sin(4 * alpha)).sum((1, 2)), (mag * torch.cos(4 * alpha)).sum((1, 2))
         )
         / 4
     )  # (B,)
+    alpha = torch.where(flat, psi[:, None, None], alpha)
     quarter = torch.round((alpha - psi[:, None, None]) / (math.pi / 2))
-    return psi[:, None, None] + quarter * (math.pi / 2)
+    return (psi[:, None, None] + quarter * (math.pi / 2)).float()
 
 
 def geometry_channels(
@@ -183,22 +198,24 @@ class MassBelief(nn.Module):
         self.rule_weight = nn.Parameter(
             torch.tensor(RULE_START, dtype=torch.float32)
         )  # alpha, one per affordance
-        self.check_scale = nn.Parameter(torch.ones(len(AFFORDANCES)))  # s of step 6
-        self.check_bias = nn.Parameter(torch.zeros(len(AFFORDANCES)))  # b of step 6
+        self.check_scale = nn.Parameter(torch.ones(len(AFFORDANCES)))  # s of step 7
+        self.check_bias = nn.Parameter(torch.zeros(len(AFFORDANCES)))  # b of step 7
 
     def reset_last(self) -> None:
-        """Zero the coefficients' last layer: an untrained pathway is the rule (call after the
-        network's own initialisation)."""
+        """Shrink the coefficients' last layer to a hundredth of its initial weights, bias 0: an
+        untrained pathway is the rule, and every layer still has a gradient (call after the
+        network's own seeded initialisation)."""
         last = self.coefficients[-1]
         assert isinstance(last, nn.Linear)
-        nn.init.zeros_(last.weight)
-        nn.init.zeros_(last.bias)
+        with torch.no_grad():
+            last.weight.mul_(0.01)
+            last.bias.zero_()
 
     def forward(
         self, batch: dict[str, torch.Tensor], touch: torch.Tensor | None, grid: int
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Returns the geometry channels (B, 14, G, G), the rule's logits ``alpha_a r_a`` (B, 4,
-        G, G), the mass estimate (B, 2) px and the supports' consistency BCE (step 6; None
+        G, G), the mass estimate (B, 2) px and the supports' consistency BCE (step 7; None
         without supports)."""
         query_object = batch["query_object"].float()  # (B, H, W)
         b, _, w = query_object.shape
@@ -260,7 +277,7 @@ class MassBelief(nn.Module):
         labels: torch.Tensor,
         valid: torch.Tensor,
     ) -> torch.Tensor:
-        """Step 6: the BCE of each valid support's outcome predicted from its moment arm about
+        """Step 7: the BCE of each valid support's outcome predicted from its moment arm about
         the others' mass estimate. points (B, K, R, 2), angles and weight (B, K, R), others (B,
         K, 2), labels (B, K, 4), valid (B, K)."""
         rel = points - others[:, :, None]  # (B, K, R, 2)
@@ -270,9 +287,12 @@ class MassBelief(nn.Module):
         logits = self.check_scale * shape + self.check_bias
         known = (labels >= 0).float() * valid[..., None]
         bce = F.binary_cross_entropy_with_logits(
-            logits, labels.clamp(min=0), weight=known, reduction="sum"
-        )
-        return bce / known.sum().clamp(min=1.0)
+            logits, labels.clamp(min=0), weight=known, reduction="none"
+        )  # (B, K, 4)
+        # a mean per episode, then over the batch: the loss of a batch split over processes
+        # (DistributedDataParallel) averages to the loss of the whole batch
+        per_episode = bce.sum((1, 2)) / known.sum((1, 2)).clamp(min=1.0)
+        return per_episode.mean()
 
 
 def _centres(logits: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:

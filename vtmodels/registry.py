@@ -113,7 +113,7 @@ def config_from_dict(name: str, values: dict[str, Any]) -> ModelConfig:
 
 def canonical_name(name: str, config: ModelConfig) -> str:
     """The registry name whose entry is exactly (class of ``name``, ``config``), at full or tiny
-    size, else ``name``: ``agn`` with ``modality="ft+tactile"`` is ``agn-t``."""
+    size, else ``name``: ``agn``'s config with ``modality="ft+tactile"`` is ``agn-t``."""
     cls, _ = model_entry(name)
     for other, (other_cls, other_config) in MODELS.items():
         if other_cls is cls and config in (other_config, other_config.tiny()):
