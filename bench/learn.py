@@ -193,6 +193,7 @@ def run_curve(
         seed=args.seed,
         table_margin=table_margin(config),
         turns=not args.no_augment and not args.no_turns,
+        k_min=0,  # as vt train: k drawn per episode from 0 to K
     )
     episodes = make_eval_episodes(ds, test_index, k=K, affordances=affordances, seed=0)
     test_set = testing(

@@ -48,8 +48,8 @@ def print_summary(summary: EvalSummary, console: Console) -> None:
         f"{len(summary.results)} results files in {summary.out_dir}"
         + (f" ({len(summary.skipped)} already finished, not recomputed)" if summary.skipped else "")
         + (
-            f", and {len(summary.references)} of the reference rows (chance, centroid"
-            + (", oracle" if any("oracle" in p.name for p in summary.references) else "")
+            f", and {len(summary.references)} of the reference rows ("
+            + ", ".join(_reference_names(summary.references))
             + ") on the same episodes"
             if summary.references
             else ""
@@ -70,7 +70,13 @@ def print_summary(summary: EvalSummary, console: Console) -> None:
     if summary.leaderboard_csv is not None:
         console.print(f"leaderboard -> {summary.leaderboard_csv}")
     for p in summary.plots:
-        console.print(f"ROC curves -> {p}")
+        what = "AUROC against k" if p.name.startswith("auroc_k_") else "ROC curves"
+        console.print(f"{what} -> {p}")
+
+
+def _reference_names(paths: list[Path]) -> list[str]:
+    """The reference rows' names in the order of the results files (``NAME_setting_foldF``)."""
+    return list(dict.fromkeys(p.name.split("_")[0] for p in paths))
 
 
 def eval_command(

@@ -52,7 +52,16 @@ def _make_command(name: str) -> Any:
         setting: str = typer.Option(
             "seen", "--setting", help="seen (held-out configurations) or unseen (held-out objects)."
         ),
-        k: int = typer.Option(5, "--k", help="Previous explorations (supports) per episode."),
+        k: int = typer.Option(
+            5, "--k", help="Previous explorations (supports) per training episode, at most."
+        ),
+        k_min: int = typer.Option(
+            0,
+            "--k-min",
+            help="Fewest supports per training episode: each episode keeps a number drawn"
+            " uniformly from k-min..k, so one model serves every k in that range (default 0:"
+            " also the map before the first exploration).",
+        ),
         epochs: int = typer.Option(
             1000,
             "--epochs",
@@ -116,6 +125,7 @@ def _make_command(name: str) -> Any:
             setting=setting,
             fold=fold,
             k=k,
+            k_min=k_min,
             epochs=epochs,
             max_steps=max_steps,
             max_steps_per_epoch=max_steps_per_epoch,

@@ -25,7 +25,7 @@ from vtmodels.leaderboard import (
     write_csv,
 )
 from vtmodels.results import VtResultsError, load_results, result_file_name, write_result
-from vtmodels.roc import plot_roc_curves
+from vtmodels.roc import plot_k_curves, plot_roc_curves
 
 DESIGN_COLUMNS = (
     "model,dataset,source,setting,affordance,k,metric,mean,std,ddof,n_folds,fold_0,fold_1,fold_2,"
@@ -192,3 +192,20 @@ def test_roc_png_per_dataset_and_setting(tmp_path: Path) -> None:
     assert img.shape[1] > 3 * img.shape[0]
     assert np.asarray(img[..., :3]).std() > 0.05
     assert not [p for p in (tmp_path / "plots").iterdir() if p.name.startswith(".")]
+
+
+def test_auroc_against_k_png_per_dataset_and_setting(tmp_path: Path) -> None:
+    _write_folder(tmp_path)  # k = 4 and 5
+    results = load_results(tmp_path)
+    paths = plot_k_curves(results, tmp_path / "plots")
+    assert [p.name for p in paths] == [
+        "auroc_k_sim-vtgp_seen.png",
+        "auroc_k_sim-vtgp_unseen.png",
+    ]
+    img = matplotlib.image.imread(paths[0])
+    assert img.shape[1] > 1.5 * img.shape[0]  # two affordances: two panels side by side
+    assert np.asarray(img[..., :3]).std() > 0.05
+    one_k = [
+        {**r, "metrics": [m for m in r["metrics"] if m["k"] == 5]} for r in results
+    ]  # a single k draws no curve
+    assert plot_k_curves(one_k, tmp_path / "none") == []

@@ -162,6 +162,28 @@ def jet_by_hand(v: np.ndarray) -> np.ndarray:
     return np.stack([np.clip(1.5 - np.abs(4 * x - c), 0, 1) for c in (3, 2, 1)], -1) * 255
 
 
+def test_vt_predict_without_explorations_is_the_map_from_the_image_alone(
+    run_dir: Path, tmp_path: Path
+) -> None:
+    doc = make_explorations(tmp_path / "in")
+    out = tmp_path / "out" / "map.png"
+    r = subprocess.run(
+        [sys.executable, "-m", "vtcli.app", "predict", str(run_dir),
+         str(tmp_path / "in" / "query.png"), "--affordance", "grasp", "-o", str(out)],
+        capture_output=True,
+        text=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "0 explorations" in r.stdout
+    assert not out.with_name("map.explorations.png").exists()  # nothing to show
+    amap = np.load(out.with_suffix(".npy"), allow_pickle=False)
+    batch = hand_batch(run_dir, tmp_path / "in", doc, affordance=0)
+    empty = {  # the same episode with no support: every support field with K = 0
+        key: value[:, :0] if key.startswith("support_") else value for key, value in batch.items()
+    }
+    np.testing.assert_allclose(amap, model_map(run_dir, empty), rtol=0, atol=1e-6)
+
+
 def test_vt_predict_map_png_and_npy(run_dir: Path, tmp_path: Path) -> None:
     doc = make_explorations(tmp_path / "in")
     out = tmp_path / "out" / "map.png"
