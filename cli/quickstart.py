@@ -37,7 +37,12 @@ def quickstart_command(
         "--folds",
         help="Folds of the 5-fold split to run, comma list, or 'all'.",
     ),
-    k: str = typer.Option("5", "--k", help="Supports per episode, comma list."),
+    k: str = typer.Option(
+        "0,5",
+        "--k",
+        help="Supports per episode, comma list from 0 (the image alone); one model per fold"
+        " serves every k.",
+    ),
     budget: str = typer.Option(
         "quick", "--budget", help="Training budget (quick: 300 steps per fold; cpu; paper)."
     ),

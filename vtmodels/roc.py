@@ -64,13 +64,7 @@ def plot_roc_curves(
             panels,
             key=lambda p: (S.AFFORDANCES.index(p[0]) if p[0] in S.AFFORDANCES else 99, p[1]),
         )
-        # one colour per model across the figure's panels
-        cycle = rcParams["axes.prop_cycle"].by_key()["color"]
-        models = sorted({m for by_model in panels.values() for m in by_model}, key=_model_key)
-        colors = {m: cycle[i % len(cycle)] for i, m in enumerate(models)}
-        fig = Figure(figsize=(3.4 * len(keys), 3.6), dpi=dpi)
-        FigureCanvasAgg(fig)
-        axes = fig.subplots(1, len(keys), squeeze=False)[0]
+        fig, axes, colors = _panels(len(keys), {m for by in panels.values() for m in by}, dpi)
         for ax, (affordance, k) in zip(axes, keys, strict=True):
             _draw_panel(ax, panels[(affordance, k)], colors)
             ax.set_title(f"{affordance}, k = {k}", fontsize=10)
@@ -81,6 +75,17 @@ def plot_roc_curves(
             fig.savefig(tmp, format="png")
         paths.append(path)
     return paths
+
+
+def _panels(n: int, models: set[str], dpi: int) -> tuple[Figure, Any, dict[str, str]]:
+    """A figure of ``n`` panels side by side on an Agg canvas, and one colour per model across
+    them."""
+    cycle = rcParams["axes.prop_cycle"].by_key()["color"]
+    ordered = sorted(models, key=_model_key)
+    colors = {m: cycle[i % len(cycle)] for i, m in enumerate(ordered)}
+    fig = Figure(figsize=(3.4 * n, 3.6), dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(1, n, squeeze=False)[0], colors
 
 
 def _draw_panel(ax: Any, by_model: Mapping[str, list[Any]], colors: Mapping[str, str]) -> None:
@@ -139,12 +144,8 @@ def plot_k_curves(
         if len(ks) < 2:
             continue
         affordances = sorted(panels, key=lambda a: S.AFFORDANCES.index(a))
-        cycle = rcParams["axes.prop_cycle"].by_key()["color"]
-        models = sorted({m for by_model in panels.values() for m in by_model}, key=_model_key)
-        colors = {m: cycle[i % len(cycle)] for i, m in enumerate(models)}
-        fig = Figure(figsize=(3.4 * len(affordances), 3.6), dpi=dpi)
-        FigureCanvasAgg(fig)
-        axes = fig.subplots(1, len(affordances), squeeze=False)[0]
+        models = {m for by_model in panels.values() for m in by_model}
+        fig, axes, colors = _panels(len(affordances), models, dpi)
         for ax, affordance in zip(axes, affordances, strict=True):
             for model in sorted(panels[affordance], key=_model_key):
                 by_k = panels[affordance][model]
