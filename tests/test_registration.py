@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from vtdata.registration import mask_centroids, register, to_query_frame
+from vtdata.registration import Registration, mask_centroids, register, to_query_frame
 from vtmodels.mass_belief import MassBelief, face_normals, moment_arms, rule_votes
 from vtmodels.support_rule import voted_centres
 
@@ -40,7 +40,7 @@ def test_an_l_turned_by_a_known_angle_is_registered_to_it() -> None:
     for turn in (0.4, -1.3, 2.9):
         query = _l_shape(44, 44, turn)
         support = _l_shape(40, 47, 0.0)
-        phi, weight = register(
+        phi, weight, _, _ = register(
             torch.from_numpy(query[None]).float(), torch.from_numpy(support[None, None]).float()
         )
         error = math.remainder(float(phi[0, 0, 0]) - turn, 2 * math.pi)
@@ -51,8 +51,8 @@ def test_an_l_turned_by_a_known_angle_is_registered_to_it() -> None:
 def test_a_square_keeps_four_rotations_and_a_stick_two() -> None:
     square = torch.from_numpy(_rectangle(44, 44, 10, 10, 0.3)[None]).float()
     stick = torch.from_numpy(_rectangle(44, 44, 20, 4, 0.3)[None]).float()
-    _, w_square = register(square, square[:, None])
-    _, w_stick = register(stick, stick[:, None])
+    w_square = register(square, square[:, None]).weight
+    w_stick = register(stick, stick[:, None]).weight
     np.testing.assert_allclose(w_square[0, 0].numpy(), [0.25] * 4)
     np.testing.assert_allclose(np.sort(w_stick[0, 0].numpy()), [0, 0, 0.5, 0.5])
 
@@ -60,13 +60,13 @@ def test_a_square_keeps_four_rotations_and_a_stick_two() -> None:
 def test_points_and_angles_go_into_the_query_frame() -> None:
     # A quarter turn about the support's centroid (10, 10), then onto the query's (50, 40):
     # (13, 10) is 3 px along +x from the centroid and lands 3 px along +y from (50, 40).
-    points, angles = to_query_frame(
-        torch.tensor([[[13.0, 10.0]]]),
-        torch.tensor([[0.5]]),
-        torch.tensor([[[10.0, 10.0]]]),
-        torch.tensor([[50.0, 40.0]]),
-        torch.tensor([[[math.pi / 2]]]),
+    turn = Registration(
+        phi=torch.tensor([[[math.pi / 2]]]),
+        weight=torch.ones(1, 1, 1),
+        query_centre=torch.tensor([[50.0, 40.0]]),
+        support_centre=torch.tensor([[[10.0, 10.0]]]),
     )
+    points, angles = to_query_frame(torch.tensor([[[13.0, 10.0]]]), torch.tensor([[0.5]]), turn)
     np.testing.assert_allclose(points[0, 0, 0].numpy(), [50, 43], atol=1e-5)
     assert abs(float(angles[0, 0, 0]) - (0.5 + math.pi / 2)) < 1e-6
 

@@ -140,7 +140,7 @@ def test_the_query_push_turns_the_two_configurations_opposite_ways() -> None:
 def test_registration_finds_the_relative_turn_of_the_L() -> None:
     ds, _, _ = task_dataset()
     masks = torch.from_numpy(np.stack([object_mask(im) for im in ds.image[:20]])).float()
-    phi, weight = register(masks[:10], masks[10:20, None])
+    phi, weight, _, _ = register(masks[:10], masks[10:20, None])
     truth = ds.pose[:10, 2] - ds.pose[10:20, 2]
     error = np.angle(np.exp(1j * (phi[:, 0, 0].numpy() - truth)))
     assert np.abs(error).max() < np.radians(6)  # 4 degree steps, a 2 px cell

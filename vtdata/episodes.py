@@ -81,7 +81,7 @@ from vtdata.flips import (
     turn_episodes,
 )
 from vtdata.protocol import closing_axis
-from vtdata.segment import object_mask, table_masks
+from vtdata.segment import object_mask, tables_around
 from vtdata.store import Dataset, affordance_labels, disk_masks, exploration_masks
 from vtdata.touch import TOUCH_DIM, TouchStats, as_index, check_modality, touch_vectors
 
@@ -279,7 +279,7 @@ class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
             n, h, w
         )  # (n, H, W) bool: the object's pixels
         self._table = (
-            None if table_margin is None else table_masks(ds.image[self.index], table_margin)
+            None if table_margin is None else tables_around(self._object, table_margin)
         )  # (n, H, W) bool: plain table around the object, or None
         self._point = points
         self._angle = ds.angle[self.index].astype(np.float32)

@@ -18,13 +18,14 @@ Conventions (pixel centres at integer coordinates, x = column, y = row)::
 
 ``phi`` is chosen to maximise ``sum_u Q(c_q + u) S(c_s + R(-phi) u) = sum_v Q(c_q + R(phi) v)
 S(c_s + v)``: the query mask sampled on a turned grid against the support's own grid.
-Everything runs on (batches of) torch tensors, on the masks at half resolution (2 px cells),
-without gradients.
+Everything runs on (batches of) torch tensors, on the masks sampled on a grid of
+:data:`CELL_PX` cells, without gradients.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -70,7 +71,7 @@ def _sample(masks: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     masks = F.avg_pool2d(masks.float()[:, None], 5, stride=1, padding=2)[:, 0]
     grid = torch.stack([(points[..., 0] + 0.5) * 2 / w - 1, (points[..., 1] + 0.5) * 2 / h - 1], -1)
     out = F.grid_sample(
-        masks.float()[:, None], grid, mode="bilinear", padding_mode="zeros", align_corners=False
+        masks[:, None], grid, mode="bilinear", padding_mode="zeros", align_corners=False
     )
     return out[:, 0]
 
@@ -83,13 +84,18 @@ def rotation(phi: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def overlaps(
-    query_masks: torch.Tensor, support_masks: torch.Tensor, n_angles: int = N_ANGLES
+    query_masks: torch.Tensor,
+    support_masks: torch.Tensor,
+    query_centre: torch.Tensor,
+    support_centre: torch.Tensor,
+    n_angles: int = N_ANGLES,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Overlap of each support mask with its query's mask turned by each of ``n_angles``
-    rotations ``phi_j = 2 pi j / n_angles``, as a fraction of the larger mask's area.
+    rotations ``phi_j = 2 pi j / n_angles`` about the masks' centroids, as a fraction of the
+    larger mask's area.
 
-    query_masks (B, H, W), support_masks (B, K, H, W) -> (B, K, n_angles) overlaps and the
-    angles (n_angles,) rad.
+    query_masks (B, H, W), support_masks (B, K, H, W) and their centroids (B, 2), (B, K, 2) px
+    (:func:`mask_centroids`) -> (B, K, n_angles) overlaps and the angles (n_angles,) rad.
     """
     b, k = support_masks.shape[:2]
     device = query_masks.device
@@ -99,16 +105,26 @@ def overlaps(
     if k == 0:
         return query_masks.new_zeros(b, 0, n_angles), phis
     turned = torch.einsum("aij,pqj->apqi", rotation(phis), v)  # (A, S, S, 2)
-    cq = mask_centroids(query_masks)  # (B, 2)
-    pts = cq[:, None, None, None] + turned[None]  # (B, A, S, S, 2)
+    pts = query_centre[:, None, None, None] + turned[None]  # (B, A, S, S, 2)
     q = _sample(query_masks, pts.reshape(b, n_angles * s, s, 2)).reshape(b, n_angles, s * s)
     flat = support_masks.flatten(0, 1)  # (B·K, H, W)
-    cs = mask_centroids(flat)
+    cs = support_centre.reshape(b * k, 2)
     sup = _sample(flat, (cs[:, None, None] + v[None]))  # (B·K, S, S)
     sup = sup.reshape(b, k, s * s)
     dots = torch.bmm(sup, q.transpose(1, 2))  # (B, K, A)
     area = torch.maximum(q[:, :1].sum(-1, keepdim=True), sup.sum(-1, keepdim=True))  # (B, K, 1)
     return dots / area.clamp(min=1e-6), phis
+
+
+class Registration(NamedTuple):
+    """What :func:`register` found: ``phi`` (B, K, R) rad and ``weight`` (B, K, R) of the kept
+    rotations, and the centroids (x, y) px of the query masks (B, 2) and the support masks (B,
+    K, 2) they turn about."""
+
+    phi: torch.Tensor
+    weight: torch.Tensor
+    query_centre: torch.Tensor
+    support_centre: torch.Tensor
 
 
 @torch.no_grad()
@@ -119,15 +135,19 @@ def register(
     n_angles: int = N_ANGLES,
     tolerance: float = TOLERANCE,
     max_rotations: int = MAX_ROTATIONS,
-) -> tuple[torch.Tensor, torch.Tensor]:
+) -> Registration:
     """The rotations that carry each support onto its query (module docstring).
 
-    query_masks (B, H, W), support_masks (B, K, H, W) in {0, 1} -> ``phi`` (B, K, R) rad and
-    ``weight`` (B, K, R), R = ``max_rotations``: the best rotation first, then each further peak
-    of the overlap (at least :data:`SEPARATION_RAD` from the ones before) whose overlap is within
-    ``tolerance`` of the best; the weights of the kept ones are equal and sum to 1, the others 0.
+    query_masks (B, H, W), support_masks (B, K, H, W) in {0, 1} -> a :class:`Registration`:
+    ``phi`` (B, K, R) rad and ``weight`` (B, K, R), R = ``max_rotations``: the best rotation
+    first, then each further peak of the overlap (at least :data:`SEPARATION_RAD` from the ones
+    before) whose overlap is within ``tolerance`` of the best; the weights of the kept ones are
+    equal and sum to 1, the others 0.
     """
-    score, phis = overlaps(query_masks, support_masks, n_angles)  # (B, K, A)
+    b, k = support_masks.shape[:2]
+    query_centre = mask_centroids(query_masks)  # (B, 2)
+    support_centre = mask_centroids(support_masks.flatten(0, 1)).reshape(b, k, 2)
+    score, phis = overlaps(query_masks, support_masks, query_centre, support_centre, n_angles)
     a = score.shape[-1]
     best = score.amax(-1, keepdim=True)  # (B, K, 1)
     window = max(1, round(SEPARATION_RAD / (2 * math.pi / n_angles)))
@@ -148,21 +168,19 @@ def register(
     j = torch.stack(chosen, -1)  # (B, K, R)
     weight = torch.stack(kept, -1).float()
     weight = weight / weight.sum(-1, keepdim=True).clamp(min=1.0)
-    return phis[j], weight
+    return Registration(phis[j], weight, query_centre, support_centre)
 
 
 def to_query_frame(
-    points: torch.Tensor,
-    angles: torch.Tensor,
-    support_centroids: torch.Tensor,
-    query_centroids: torch.Tensor,
-    phi: torch.Tensor,
+    points: torch.Tensor, angles: torch.Tensor, registration: Registration
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Support points (B, K, 2) px and angles (B, K) rad in the query's frame under each
-    rotation phi (B, K, R): ``c_q + R(phi) (p - c_s)`` (B, K, R, 2) and ``a + phi`` (B, K, R)."""
-    rel = points - support_centroids  # (B, K, 2)
+    """Support points (B, K, 2) px and angles (B, K) rad in the query's frame under each of the
+    registration's rotations phi (B, K, R): ``c_q + R(phi) (p - c_s)`` (B, K, R, 2) and ``a +
+    phi`` (B, K, R)."""
+    phi = registration.phi
+    rel = points - registration.support_centre  # (B, K, 2)
     turned = torch.einsum("bkrij,bkj->bkri", rotation(phi), rel)
-    return query_centroids[:, None, None] + turned, angles[..., None] + phi
+    return registration.query_centre[:, None, None] + turned, angles[..., None] + phi
 
 
 __all__ = [
@@ -171,6 +189,7 @@ __all__ = [
     "MAX_ROTATIONS",
     "N_ANGLES",
     "TOLERANCE",
+    "Registration",
     "mask_centroids",
     "overlaps",
     "register",

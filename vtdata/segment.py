@@ -38,9 +38,15 @@ def object_mask(image: np.ndarray) -> np.ndarray:
 def table_masks(images: np.ndarray, margin_px: int) -> np.ndarray:
     """Pixels of plain table in RGB images uint8 [n, H, W, 3], bool [n, H, W]: farther than
     ``margin_px`` (chessboard distance) from :func:`object_mask`."""
+    objects = np.stack([object_mask(image) for image in images]).reshape(images.shape[:3])
+    return tables_around(objects, margin_px)
+
+
+def tables_around(objects: np.ndarray, margin_px: int) -> np.ndarray:
+    """Pixels farther than ``margin_px`` (chessboard distance) from the objects bool [n, H, W]
+    (:func:`object_mask` of each image), bool [n, H, W]."""
     kernel = np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8)
-    out = np.empty(images.shape[:3], dtype=bool)
-    for i, image in enumerate(images):
-        near = cv2.dilate(object_mask(image).astype(np.uint8), kernel)
-        out[i] = near == 0
+    out = np.empty(objects.shape, dtype=bool)
+    for i, obj in enumerate(objects):
+        out[i] = cv2.dilate(obj.astype(np.uint8), kernel) == 0
     return out

@@ -36,7 +36,6 @@ physics does (DESIGN section 7; Push-Net's centre-of-mass estimate, Li, Hsu and 
    absolute values (all / 10 px): what a push's and a grasp's outcome turn on. A per-cell head
    reads "which side of the push line the mass lies" as a linear function of a channel instead
    of a rule learnt anew at every pixel.
-
 5. **The rule as the head's start.** Each affordance's map gains ``alpha_a * r_a`` on the cells
    within :data:`NEAR_PX` of the object, ``r`` the ``centroid`` rule's score about the mass
    estimate (``-|p - m|`` for grasp, ``-|tau|`` translate, ``tau`` cw, ``-tau`` ccw, / 10 px) and
@@ -100,13 +99,19 @@ def grid_centres(grid: int, size: int, device: torch.device) -> torch.Tensor:
     return (torch.arange(grid, dtype=torch.float32, device=device) + 0.5) * size / grid - 0.5
 
 
+def moment_arm(rx: torch.Tensor, ry: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+    """``tau = r_x d_y - r_y d_x`` for ``r = p - m`` (a point ``p`` of a line along ``d = (cos
+    angle, sin angle)``, a mass at ``m``): the line's moment arm about the mass, px, positive
+    turning +x towards +y (clockwise in the image); the arguments broadcast."""
+    return rx * torch.sin(angle) - ry * torch.cos(angle)
+
+
 def moment_arms(points: torch.Tensor, angles: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:
-    """``tau(x) = (p - x)_x d_y - (p - x)_y d_x`` for lines through points (..., 2) along angles
-    (...,) at the grid cells (xs along both axes): (..., G, G), rows are y."""
-    dx, dy = torch.cos(angles)[..., None, None], torch.sin(angles)[..., None, None]
+    """:func:`moment_arm` of lines through points (..., 2) along angles (...,) about every grid
+    cell (xs along both axes): (..., G, G), rows are y."""
     rx = points[..., 0, None, None] - xs[None, :]  # (..., 1, G)
     ry = points[..., 1, None, None] - xs[:, None]  # (..., G, 1)
-    return rx * dy - ry * dx
+    return moment_arm(rx, ry, angles[..., None, None])
 
 
 def rule_votes(labels: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
@@ -176,14 +181,15 @@ def geometry_channels(
     dx = xs[None, None, :] - centres[:, 0, None, None]  # (B, 1, G)
     dy = xs[None, :, None] - centres[:, 1, None, None]  # (B, G, 1)
     dx, dy = torch.broadcast_tensors(dx, dy)
-    tau = dx * torch.sin(normals) - dy * torch.cos(normals)
+    tau = moment_arm(dx, dy, normals)
     out = torch.stack([tau, tau.abs(), dx, dy, dx.abs(), dy.abs()], 1)
     return out / GEOMETRY_SCALE_PX
 
 
 class MassBelief(nn.Module):
-    """Steps 1-4 of the module docstring: a batch's supports -> the head's geometry channels
-    (B, :data:`N_GEOMETRY`, G, G) and the mass estimate (B, 2) px.
+    """Steps 1-5 and 7 of the module docstring: a batch's supports -> the head's geometry
+    channels (B, :data:`N_GEOMETRY`, G, G), the rule's term, the mass estimate (B, 2) px and
+    the consistency loss.
 
     ``touch_dim`` is the width of the supports' touch embedding (0: none).
     """
@@ -231,13 +237,11 @@ class MassBelief(nn.Module):
             labels = batch["support_labels"].float()  # (B, K, 4)
             valid = batch.get("support_valid")
             valid = torch.ones(b, k, device=device) if valid is None else valid.float()
-            phi, weight = register(query_object, support_object.float())  # (B, K, R)
-            centre_q = mask_centroids(query_object)
-            centre_s = mask_centroids(support_object.flatten(0, 1).float()).view(b, k, 2)
+            registration = register(query_object, support_object.float())
+            weight = registration.weight  # (B, K, R)
             points, angles = to_query_frame(
-                batch["support_point"].float(), batch["support_angle"].float(),
-                centre_s, centre_q, phi,
-            )  # (B, K, R, 2), (B, K, R)  # fmt: skip
+                batch["support_point"].float(), batch["support_angle"].float(), registration
+            )  # (B, K, R, 2), (B, K, R)
             tau = moment_arms(points, angles, xs)  # (B, K, R, G, G)
             votes = rule_votes(labels[:, :, None], tau)  # (B, K, R, G, G)
             z = [(labels == 1).float(), (labels == 0).float()]
@@ -281,7 +285,7 @@ class MassBelief(nn.Module):
         the others' mass estimate. points (B, K, R, 2), angles and weight (B, K, R), others (B,
         K, 2), labels (B, K, 4), valid (B, K)."""
         rel = points - others[:, :, None]  # (B, K, R, 2)
-        tau = rel[..., 0] * torch.sin(angles) - rel[..., 1] * torch.cos(angles)
+        tau = moment_arm(rel[..., 0], rel[..., 1], angles)
         t = (weight * tau).sum(-1) / GEOMETRY_SCALE_PX  # (B, K)
         shape = torch.stack([-t.abs(), -t.abs(), t, -t], -1)  # (B, K, 4) as AFFORDANCES
         logits = self.check_scale * shape + self.check_bias
@@ -309,6 +313,7 @@ __all__ = [
     "face_normals",
     "geometry_channels",
     "grid_centres",
+    "moment_arm",
     "moment_arms",
     "rule_votes",
 ]

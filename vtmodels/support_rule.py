@@ -42,23 +42,23 @@ def voted_centres(
     [B, K, H, W], support points [B, K, 2] px, angles [B, K] rad, labels [B, K, 4] (1, 0, -1 as
     :func:`vtdata.store.affordance_labels`); float64 [B, 2]."""
     q = torch.from_numpy(np.asarray(query_masks, np.float32))
-    b, _, w = q.shape
+    w = q.shape[-1]
     k = support_masks.shape[1]
     if k == 0:
         return mask_centroids(q).double().numpy()
     s = torch.from_numpy(np.asarray(support_masks, np.float32))
-    phi, weight = register(q, s)  # (B, K, R)
+    registration = register(q, s)
     p, a = to_query_frame(
         torch.from_numpy(np.asarray(points, np.float32)),
         torch.from_numpy(np.asarray(angles, np.float32)),
-        mask_centroids(s.flatten(0, 1)).view(b, k, 2),
-        mask_centroids(q),
-        phi,
+        registration,
     )
     xs = torch.arange(w, dtype=torch.float32)
     tau = moment_arms(p, a, xs)  # (B, K, R, H, W)
     votes = rule_votes(torch.from_numpy(np.asarray(labels, np.float32))[:, :, None], tau)
-    total = (weight[..., None, None] * votes).sum((1, 2)) * q  # (B, H, W), object pixels only
+    total = (registration.weight[..., None, None] * votes).sum(
+        (1, 2)
+    ) * q  # (B, H, W), object pixels only
     best = total.flatten(1).amax(1)[:, None, None]
     chosen = (total >= best - 1e-6) & (q > 0)
     return mask_centroids(chosen.float()).double().numpy()
