@@ -55,6 +55,7 @@ def square_batch(rng: np.random.Generator, b: int, touch_dim: int) -> dict[str, 
     return {
         "query_image": torch.from_numpy(image),
         "query_point": torch.from_numpy(points),
+        "query_angle": torch.zeros(b),
         "affordance": torch.from_numpy(np.eye(4, dtype=np.float32)[np.zeros(b, np.int64)]),
         "label": torch.from_numpy(inside.astype(np.float32)),
         "support_image": torch.from_numpy(rng.uniform(0, 1, (b, K, 3, 88, 88)).astype(np.float32)),

@@ -62,6 +62,7 @@ def make_batch(
     return {
         "query_image": torch.from_numpy(rng.uniform(0, 1, (b, 3, 88, 88)).astype(np.float32)),
         "query_point": torch.from_numpy(rng.uniform(0, 87, (b, 2)).astype(np.float32)),
+        "query_angle": torch.zeros(b),  # a grasp's closing axis along x
         "affordance": torch.from_numpy(np.eye(4, dtype=np.float32)[rng.integers(0, 4, b)]),
         "label": torch.from_numpy(rng.integers(0, 2, b).astype(np.float32)),
         "support_image": torch.from_numpy(images),

@@ -412,7 +412,11 @@ def test_vt_explorations_from_a_dataset_predicts_what_scoring_sees(
         stats=TouchStats.from_dict(meta["touch_stats"]),
         episodes=episodes,
     )
-    expected = model_map(run_dir, next(iter(episode_loader(scored, 1, False, 0))))
+    batch = next(iter(episode_loader(scored, 1, False, 0)))
+    # A map has no query angle of its own: its grasps close along the explorations' axis (one
+    # image axis for every grasp on a robot; this test's data draws every angle at random).
+    batch["query_angle"] = batch["support_angle"][:, 0].clone()
+    expected = model_map(run_dir, batch)
     np.testing.assert_allclose(np.load(out.with_suffix(".npy")), expected, rtol=0, atol=1e-6)
 
     code, _, err = run_vt(

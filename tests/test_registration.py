@@ -10,7 +10,13 @@ import pytest
 import torch
 
 from vtdata.registration import Registration, mask_centroids, register, to_query_frame
-from vtmodels.mass_belief import MassBelief, face_normals, moment_arms, rule_votes
+from vtmodels.mass_belief import (
+    MassBelief,
+    face_normal_pairs,
+    face_normals,
+    moment_arms,
+    rule_votes,
+)
 from vtmodels.support_rule import voted_centres
 
 
@@ -89,6 +95,47 @@ def test_face_normals_of_an_upright_rectangle_point_inwards() -> None:
     left, top = float(normals[44, 31]), float(normals[35, 44])  # just outside two faces
     assert abs(math.remainder(left - 0.0, 2 * math.pi)) < 1e-4  # pushes +x
     assert abs(math.remainder(top - math.pi / 2, 2 * math.pi)) < 1e-4  # pushes +y (down)
+
+
+def _same_angle(a: float, b: float) -> bool:
+    return abs(math.remainder(a - b, 2 * math.pi)) < 1e-4
+
+
+def test_face_normal_pairs_split_a_corner_and_not_a_face() -> None:
+    # The rectangle covers x 32..56, y 36..52. Just outside the middle of the left face the
+    # push goes +x alone; diagonally off the top-left corner the gradient lies halfway between
+    # +x and +y, and each gets half.
+    mask = torch.from_numpy(_rectangle(44, 44, 12, 8, 0.0)[None]).float()
+    pairs = face_normal_pairs(mask)
+    assert _same_angle(float(pairs.nearest[0, 44, 31]), 0.0)
+    assert float(pairs.weight[0, 44, 31]) == pytest.approx(1.0)
+    corner = {float(pairs.nearest[0, 35, 31]), float(pairs.other[0, 35, 31])}
+    assert any(_same_angle(a, 0.0) for a in corner)
+    assert any(_same_angle(a, math.pi / 2) for a in corner)
+    assert float(pairs.weight[0, 35, 31]) == pytest.approx(0.5, abs=0.02)
+
+
+@pytest.mark.parametrize("grasp_rule", ["distance", "axis"])
+def test_the_grasp_rule_reads_the_lever_arm_about_the_closing_axis(grasp_rule: str) -> None:
+    # No supports: the estimate is the centroid (40, 48). The closing axis is along x (angle
+    # 0), so the lever arm of a grasp at (56, 52) is |52 - 48| = 4 px; its distance 16.5 px.
+    mask = _rectangle(40, 48, 12, 6, 0.0).astype(np.float32)
+    batch = {
+        "query_object": torch.from_numpy(mask[None]),
+        "query_angle": torch.zeros(1),
+        "support_object": torch.zeros(1, 0, 88, 88),
+        "support_labels": torch.zeros(1, 0, 4),
+        "support_point": torch.zeros(1, 0, 2),
+        "support_angle": torch.zeros(1, 0),
+    }
+    module = MassBelief(0, 8, grasp_rule)
+    with torch.no_grad():
+        module.rule_weight.fill_(1.0)
+    with torch.no_grad():
+        _, rule, _, _ = module(batch, None, 44)
+    want = 4.0 if grasp_rule == "axis" else math.hypot(16.0, 4.0)
+    assert float(rule[0, 0, 52, 56]) == pytest.approx(-want / 10, abs=0.06)
+    assert float(rule[0, 0, 52, 80]) == 0.0  # farther than NEAR_PX from the object
 
 
 def test_mass_belief_without_supports_is_the_centroid() -> None:

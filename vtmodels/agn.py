@@ -216,11 +216,17 @@ from vtmodels.blocks import (
 )
 from vtmodels.keypoints import KeypointLines, KeypointOffsets, check_keypoints, region_centre
 from vtmodels.map_loss import Batch, add_table_term, decided_bce, pixel_auroc, point_bce
-from vtmodels.mass_belief import N_GEOMETRY, MassBelief
+from vtmodels.mass_belief import GRASP_RULES, N_GEOMETRY, MassBelief
 
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
 SUPPORT_PATHWAYS = ("peb", "registered")
 PUSH_HEADS = ("image", "geometry")
+# push_head "geometry": the channels of vtmodels.mass_belief.geometry_channels it reads
+PUSH_INPUTS = {
+    "all": tuple(range(N_GEOMETRY)),  # about the mass estimate and the centroid, near, object
+    "mass": (0, 1, 2, 3, 4, 5, 12, 13),  # about the mass estimate only, near, object
+    "arm": (0, 1, 12, 13),  # the moment arm about the mass estimate and its size, near, object
+}
 UPSAMPLE_KERNELS = (5, 6)  # kernel + output_padding = 6 doubles the size at stride 2, padding 2
 
 
@@ -248,6 +254,8 @@ class AGNConfig:
     support_pathway: str = "peb"  # peb (the paper's group means, tiled) | registered (+ mass)
     consistency_weight: float = 1.0  # registered: weight of the supports' consistency BCE
     push_head: str = "image"  # registered: push maps from image + geometry | geometry alone
+    push_inputs: str = "all"  # push_head geometry: the channels it reads (PUSH_INPUTS)
+    grasp_rule: str = "distance"  # registered: the grasp map's rule term (mass_belief.GRASP_RULES)
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
@@ -267,6 +275,12 @@ class AGNConfig:
         check_context(self.context)
         if self.push_head not in PUSH_HEADS:
             raise VtError(f"push_head {self.push_head!r} is not one of {', '.join(PUSH_HEADS)}")
+        if self.grasp_rule not in GRASP_RULES:
+            raise VtError(f"grasp_rule {self.grasp_rule!r} is not one of {', '.join(GRASP_RULES)}")
+        if self.push_inputs not in PUSH_INPUTS:
+            raise VtError(
+                f"push_inputs {self.push_inputs!r} is not one of {', '.join(PUSH_INPUTS)}"
+            )
         if self.support_pathway not in SUPPORT_PATHWAYS:
             raise VtError(
                 f"support_pathway {self.support_pathway!r} is not one of "
@@ -336,11 +350,15 @@ class AGN(nn.Module):
         self.context = ContextBlock(d, config.context, norm)
         self.usb = head
         # The registered support pathway (vtmodels.mass_belief): supports -> mass -> geometry.
-        self.mass = MassBelief(d if self.touch_mlp else 0, d) if registered else None
+        self.mass = (
+            MassBelief(d if self.touch_mlp else 0, d, config.grasp_rule) if registered else None
+        )
         self.push_head = None
         if registered and config.push_head == "geometry":  # push maps from the geometry alone
+            self.push_channels = PUSH_INPUTS[config.push_inputs]
             self.push_head = nn.Sequential(
-                *dense_per_cell(N_GEOMETRY, d, norm), nn.Conv2d(d, len(AFFORDANCES) - 1, 1)
+                *dense_per_cell(len(self.push_channels), d, norm),
+                nn.Conv2d(d, len(AFFORDANCES) - 1, 1),
             )
         init_parameters(self, generator or torch.Generator().manual_seed(0))
         if self.mass is not None:
@@ -394,7 +412,8 @@ class AGN(nn.Module):
         maps = self.usb(fused).float()  # (B, 1 or A affordances, 88, 88)
         if mass is not None:  # the rule's term, at the map's resolution
             if self.push_head is not None:  # the pushes read no image feature
-                pushes = self.push_head(geometry.to(fused.dtype)).float()  # (B, 3, g, g)
+                inputs = geometry[:, list(self.push_channels)].to(fused.dtype)
+                pushes = self.push_head(inputs).float()  # (B, 3, g, g)
                 size = maps.shape[-2:]
                 pushes = F.interpolate(pushes, size=size, mode="bilinear", align_corners=False)
                 maps = torch.cat([maps[:, :1], pushes], 1)

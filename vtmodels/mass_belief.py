@@ -33,28 +33,31 @@ physics does (DESIGN section 7; Push-Net's centre-of-mass estimate, Li, Hsu and 
    (:func:`face_normals`: the mask's blurred gradient snapped to the object's four face
    directions) is a push's direction there, and the map's head gains, for each of ``m`` and
    ``c``, the moment arm ``tau = (p - q)_x n_y - (p - q)_y n_x``, ``|tau|``, ``(p - q)`` and its
-   absolute values (all / 10 px): what a push's and a grasp's outcome turn on. A per-cell head
-   reads "which side of the push line the mass lies" as a linear function of a channel instead
-   of a rule learnt anew at every pixel.
-5. **The rule as the head's start.** Each affordance's map gains ``alpha_a * r_a`` on the cells
-   within :data:`NEAR_PX` of the object, ``r`` the ``centroid`` rule's score about the mass
-   estimate (``-|p - m|`` for grasp, ``-|tau|`` translate, ``tau`` cw, ``-tau`` ccw, / 10 px) and
-   ``alpha`` learned per affordance, starting at 1 for the pushes, whose outcome the rule
-   describes, and 0 for grasp, whose outcome also turns on the stroke and the fingers' contact
-   (the ``centroid`` rule scores 0.71 there). The map's layers learn what the rule misses; the
-   table farther away is theirs alone.
+   absolute values (all / 10 px): what a push's and a grasp's outcome turn on. Near a corner
+   the gradient lies between two faces and a push there may go along either
+   (:func:`face_normal_pairs`): ``tau`` and ``|tau|`` are then the weighted means over the two.
+   A per-cell head reads "which side of the push line the mass lies" as a linear function of a
+   channel instead of a rule learnt anew at every pixel.
+5. **The rule as the head's start.** Each affordance's map gains ``alpha_a * r_a`` on the
+   pixels within :data:`NEAR_PX` of the object, computed at the image's own pixels (where the
+   map is read), ``r`` the ``centroid`` rule's score about the mass estimate (``-|tau|``
+   translate, ``tau`` cw, ``-tau`` ccw, / 10 px; for grasp minus the estimate's lever arm about
+   the closing axis through the pixel, the ``d`` of the grasp's physics, with ``grasp_rule =
+   "axis"``, or minus its distance, ``"distance"``) and ``alpha`` learned per affordance,
+   starting at 1 for the pushes, whose outcome the rule describes, and 0 for grasp, whose
+   outcome also turns on the stroke and the fingers' contact (the ``centroid`` rule scores 0.71
+   there). The map's layers learn what the rule misses; the table farther away is theirs alone.
 6. **Push maps from the geometry** (``AGNConfig.push_head = "geometry"``, the ``agn`` and
    ``agn-t`` entries). In the ``seen`` setting a held-out configuration looks like the
    training configurations of its object, whose hidden weights are elsewhere: what the
    training labels teach about an image is worse than the ``centroid`` rule on the pushes (the
-   ``taught-oracle`` reference row). So the push maps are drawn by a per-cell MLP over the 14
-   geometry channels alone (the moment arms, offsets, the near-object and object cells), and
-   only the grasp map reads the image's features. On sim-vtgp (AGN-T, seen, narrow recipe, 400
-   steps, fp32, one thread), translate / cw / ccw at k = 5: fold 0 0.877 / 0.895 / 0.905 with
-   the geometry head and 0.911 / 0.899 / 0.902 with the image's features; fold 1 0.903 / 0.898
-   / 0.925 with the geometry head (0.861 / 0.878 / 0.923 with the image's features, before
-   step 7 and the quadratic basis were added). The support-reading rule scores 0.901 / 0.904 /
-   0.931 and 0.867 / 0.887 / 0.897 on those folds.
+   ``taught-oracle`` reference row). So the push maps are drawn by a per-cell MLP over
+   geometry channels alone, and only the grasp map reads the image's features. Which channels
+   is ``AGNConfig.push_inputs``: ``"mass"`` (the default entries) reads the six about the mass
+   estimate and the near-object and object cells, ``"all"`` the centroid's six too, through
+   which the head can learn where the training configurations' masses lay relative to the
+   centroid: a prior the held-out configurations do not share. Measured on folds 0, 3 and 4
+   (``docs/explorations.md``).
 7. **Each support checks the others** (training). The belief from every support but ``i``
    gives a mass estimate ``m_-i``, and support ``i``'s own outcome is predicted from its moment
    arm about it, ``t = sum_r w_r tau_r(m_-i)``: logits ``s_a t`` for cw, ``-s_a t`` for ccw and
@@ -71,6 +74,7 @@ outcomes and touch from the explorations.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -87,10 +91,14 @@ GRASP_TOLERANCE_PX = 5.0  # a stable grasp's closing axis passes within this of 
 GEOMETRY_SCALE_PX = 10.0
 N_GEOMETRY = 14  # six channels for each of the mass estimate and the centroid, near, object
 NORMAL_BLUR_PX = 1.5
+CORNER_BAND_RAD = 0.35  # face_normal_pairs: how far from halfway two faces share a pixel
 NEAR_PX = 6  # the rule's term covers the cells this close to the object (a push's fingertip)
 VOTE_START = 2.0  # beta at initialisation: the belief starts near the most-voted cells
 RULE_START = (0.0, 1.0, 1.0, 1.0)  # alpha at initialisation, in AFFORDANCES order
 GRASP, TRANSLATE, CW, CCW = (AFFORDANCES.index(a) for a in AFFORDANCES)
+# the grasp map's rule term: minus the cell's distance from the mass estimate, or minus the mass
+# estimate's lever arm about the closing axis through the cell (the d of the grasp's physics)
+GRASP_RULES = ("distance", "axis")
 
 
 def grid_centres(grid: int, size: int, device: torch.device) -> torch.Tensor:
@@ -137,16 +145,9 @@ def basis(tau: torch.Tensor) -> torch.Tensor:
     return torch.stack(parts, -3)
 
 
-def face_normals(masks: torch.Tensor) -> torch.Tensor:
-    """Inward face normals of object masks (B, H, W) as angles (B, H, W) rad.
-
-    The mask blurred by a Gaussian (sigma :data:`NORMAL_BLUR_PX`) has a gradient that points
-    into the object across each face; the object's face directions ``psi + k pi / 2`` come from
-    the 4-fold circular mean of the gradient angles weighted by their magnitude (a polyomino's
-    faces are axis-aligned in its own frame), and each pixel's angle is snapped to the nearest
-    one. On sim-vtgp's pushes this is the recorded push direction to within 0.1 rad at 98 % of
-    the points (the rest at corners).
-    """
+def _gradient_angles(masks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The angles (B, H, W) of the blurred masks' gradients (the object's face direction ``psi``
+    where the mask is flat) and ``psi`` (B,): see :func:`face_normals`."""
     r = int(3 * NORMAL_BLUR_PX)
     # in float64, and 0 where the mask is flat: the normals do not depend on the batch's size
     x = torch.arange(-r, r + 1, dtype=torch.float64, device=masks.device)
@@ -167,22 +168,72 @@ def face_normals(masks: torch.Tensor) -> torch.Tensor:
         )
         / 4
     )  # (B,)
-    alpha = torch.where(flat, psi[:, None, None], alpha)
+    return torch.where(flat, psi[:, None, None], alpha), psi
+
+
+def face_normals(masks: torch.Tensor) -> torch.Tensor:
+    """Inward face normals of object masks (B, H, W) as angles (B, H, W) rad.
+
+    The mask blurred by a Gaussian (sigma :data:`NORMAL_BLUR_PX`) has a gradient that points
+    into the object across each face; the object's face directions ``psi + k pi / 2`` come from
+    the 4-fold circular mean of the gradient angles weighted by their magnitude (a polyomino's
+    faces are axis-aligned in its own frame), and each pixel's angle is snapped to the nearest
+    one. On sim-vtgp's pushes this is the recorded push direction to within 0.1 rad at 98 % of
+    the points; the rest, at corners, are a quarter turn off (:func:`face_normal_pairs`).
+    """
+    alpha, psi = _gradient_angles(masks)
     quarter = torch.round((alpha - psi[:, None, None]) / (math.pi / 2))
     return (psi[:, None, None] + quarter * (math.pi / 2)).float()
 
 
+def face_normal_pairs(masks: torch.Tensor) -> FaceNormals:
+    """:func:`face_normals` with the face a pixel may touch instead: near a corner the blurred
+    gradient lies between two faces' normals, and a push there may go along either. Returns the
+    nearest face direction, the other face direction next to the gradient, and the nearest's
+    weight ``w``: 1 while the gradient is within ``pi / 4 -`` :data:`CORNER_BAND_RAD` of it,
+    falling linearly to 1/2 where the gradient lies halfway between the two (B, H, W each).
+    On sim-vtgp's pushes the points a quarter turn off lie 0.64-0.78 rad from the nearest
+    direction (10th-90th percentile), the others within 0.41 rad at the 90th."""
+    alpha, psi = _gradient_angles(masks)
+    quarter = torch.round((alpha - psi[:, None, None]) / (math.pi / 2))
+    nearest = psi[:, None, None] + quarter * (math.pi / 2)
+    offset = alpha - nearest  # in [-pi/4, pi/4]
+    other = nearest + torch.where(offset >= 0, 1.0, -1.0) * (math.pi / 2)
+    weight = (0.5 + (math.pi / 4 - offset.abs()) / (2 * CORNER_BAND_RAD)).clamp(0.5, 1.0)
+    return FaceNormals(nearest.float(), other.float(), weight.float())
+
+
+class FaceNormals(NamedTuple):
+    """Two candidate push directions per pixel and the first's weight
+    (:func:`face_normal_pairs`)."""
+
+    nearest: torch.Tensor
+    other: torch.Tensor
+    weight: torch.Tensor
+
+    def resized(self, size: int) -> FaceNormals:
+        """The same at ``size`` x ``size`` cells (nearest pixel)."""
+        return FaceNormals(
+            *(F.interpolate(t[:, None], size=(size, size), mode="nearest")[:, 0] for t in self)
+        )
+
+
 def geometry_channels(
-    centres: torch.Tensor, normals: torch.Tensor, xs: torch.Tensor
+    centres: torch.Tensor, normals: FaceNormals, xs: torch.Tensor
 ) -> torch.Tensor:
-    """For centres (B, 2) px and normals (B, G, G) rad at cells xs: ``tau``, ``|tau|``, ``dx``,
+    """For centres (B, 2) px and normals (B, G, G) at cells xs: ``tau``, ``|tau|``, ``dx``,
     ``dy``, ``|dx|``, ``|dy|`` of every cell about the centre, / :data:`GEOMETRY_SCALE_PX`;
+    ``tau`` and ``|tau|`` are averages over the two candidate normals by their weights;
     (B, 6, G, G)."""
     dx = xs[None, None, :] - centres[:, 0, None, None]  # (B, 1, G)
     dy = xs[None, :, None] - centres[:, 1, None, None]  # (B, G, 1)
     dx, dy = torch.broadcast_tensors(dx, dy)
-    tau = moment_arm(dx, dy, normals)
-    out = torch.stack([tau, tau.abs(), dx, dy, dx.abs(), dy.abs()], 1)
+    first = moment_arm(dx, dy, normals.nearest)
+    second = moment_arm(dx, dy, normals.other)
+    w = normals.weight
+    tau = w * first + (1 - w) * second
+    size = w * first.abs() + (1 - w) * second.abs()
+    out = torch.stack([tau, size, dx, dy, dx.abs(), dy.abs()], 1)
     return out / GEOMETRY_SCALE_PX
 
 
@@ -194,8 +245,11 @@ class MassBelief(nn.Module):
     ``touch_dim`` is the width of the supports' touch embedding (0: none).
     """
 
-    def __init__(self, touch_dim: int, hidden: int) -> None:
+    def __init__(self, touch_dim: int, hidden: int, grasp_rule: str = "distance") -> None:
         super().__init__()
+        if grasp_rule not in GRASP_RULES:
+            raise ValueError(f"grasp_rule {grasp_rule!r} is not one of {', '.join(GRASP_RULES)}")
+        self.grasp_rule = grasp_rule
         n_in = 2 * len(AFFORDANCES) + touch_dim
         self.coefficients = nn.Sequential(
             nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, N_BASIS)
@@ -221,8 +275,8 @@ class MassBelief(nn.Module):
         self, batch: dict[str, torch.Tensor], touch: torch.Tensor | None, grid: int
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Returns the geometry channels (B, 14, G, G), the rule's logits ``alpha_a r_a`` (B, 4,
-        G, G), the mass estimate (B, 2) px and the supports' consistency BCE (step 7; None
-        without supports)."""
+        H, W: the image's pixels), the mass estimate (B, 2) px and the supports' consistency
+        BCE (step 7; None without supports)."""
         query_object = batch["query_object"].float()  # (B, H, W)
         b, _, w = query_object.shape
         device = query_object.device
@@ -258,19 +312,37 @@ class MassBelief(nn.Module):
         mass = _centres((evidence + log_object)[:, None], xs)[:, 0]  # (B, 2) px
         centroid = mask_centroids(cells)  # in cells: convert to px below
         centroid = (centroid + 0.5) * w / grid - 0.5
-        normals = F.interpolate(
-            face_normals(query_object)[:, None], size=(grid, grid), mode="nearest"
-        )[:, 0]  # (B, G, G)
+        full_normals = face_normal_pairs(query_object)  # (B, H, W) each
+        normals = full_normals.resized(grid)
         about_mass = geometry_channels(mass, normals, xs)  # (B, 6, G, G)
-        tau, distance = about_mass[:, 0], torch.hypot(about_mass[:, 2], about_mass[:, 3])
-        rule = torch.stack([-distance, -tau.abs(), tau, -tau], 1)  # (B, 4, G, G)
         reach = round(NEAR_PX * grid / w)  # cells
         near = (F.max_pool2d(cells[:, None], 2 * reach + 1, 1, reach) > 0).float()  # (B, 1, G, G)
-        rule = rule * near * self.rule_weight[None, :, None, None]
+        rule = self._rule(batch, mass, full_normals, query_object)
         channels = torch.cat(
             [about_mass, geometry_channels(centroid, normals, xs), near, cells[:, None]], 1
         )  # (B, 14, G, G)
         return channels, rule, mass, consistency
+
+    def _rule(
+        self,
+        batch: dict[str, torch.Tensor],
+        mass: torch.Tensor,
+        normals: FaceNormals,
+        query_object: torch.Tensor,
+    ) -> torch.Tensor:
+        """Step 5 at the image's own pixels, where the map is read: ``alpha_a r_a`` (B, 4, H,
+        W) about the mass estimate (B, 2) px, along the face normals (B, H, W each), on the pixels
+        within :data:`NEAR_PX` of the object (B, H, W)."""
+        xs = torch.arange(query_object.shape[-1], dtype=torch.float32, device=mass.device)
+        about = geometry_channels(mass, normals, xs)  # (B, 6, H, W)
+        tau, size = about[:, 0], about[:, 1]
+        distance = torch.hypot(about[:, 2], about[:, 3])
+        if self.grasp_rule == "axis":  # the closing axis is the query's angle on grasp episodes
+            closing = batch["query_angle"].float()[:, None, None]
+            distance = moment_arm(about[:, 2], about[:, 3], closing).abs()
+        rule = torch.stack([-distance, -size, tau, -tau], 1)  # (B, 4, H, W)
+        near = F.max_pool2d(query_object[:, None], 2 * NEAR_PX + 1, 1, NEAR_PX) > 0
+        return rule * near.float() * self.rule_weight[None, :, None, None]
 
     def _consistency(
         self,
@@ -310,6 +382,7 @@ __all__ = [
     "N_GEOMETRY",
     "MassBelief",
     "basis",
+    "face_normal_pairs",
     "face_normals",
     "geometry_channels",
     "grid_centres",

@@ -65,8 +65,11 @@ def episode_dataset(
     """The query (sample 0) and the explorations (samples 1..k) as one configuration of one
     object, every sample of the affordance's action; an exploration's outcome is the one that
     counts as success for ``affordance``, or 0 (a failure for every affordance). The query's own
-    outcome, point and readings are placeholders the model does not read."""
+    outcome, point and readings are placeholders the model does not read; its angle is the
+    explorations' first (grasps close along one image axis, which the grasp map's rule reads)
+    or 0 without any."""
     action, success_outcome = S.AFFORDANCE_RULES[affordance]
+    query_angle = float(explorations[0].angle) if explorations else 0.0
     n = 1 + len(explorations)
     nan_ft = np.full(len(S.FT_COMPONENTS), np.nan, np.float32)
     nan_tactile = np.full((S.N_TACTILE_FRAMES, S.TACTILE_DIM), np.nan, np.float32)
@@ -90,7 +93,7 @@ def episode_dataset(
         point=np.stack([np.zeros(2, np.float32)] + [e.point for e in explorations]).astype(
             np.float32
         ),
-        angle=np.array([0.0] + [e.angle for e in explorations], np.float32),
+        angle=np.array([query_angle] + [e.angle for e in explorations], np.float32),
         outcome=np.array(
             [FAILURE_OUTCOME]
             + [success_outcome if e.success else FAILURE_OUTCOME for e in explorations],

@@ -19,13 +19,16 @@ from vtmodels.baseline import Baseline, BaselineConfig
 ModelConfig = AGNConfig | BaselineConfig
 AffordanceModel = AGN | Baseline  # both: .config, .affordances, forward(batch), loss(batch)
 
+# The registered support pathway of the default AGNs (vtmodels.mass_belief): push maps drawn
+# from the moment arms about the mass estimate alone, the grasp's rule about its closing axis.
+REGISTERED: dict[str, Any] = dict(
+    support_pathway="registered", push_head="geometry", push_inputs="mass", grasp_rule="axis"
+)
+
 MODELS: dict[str, tuple[type[AffordanceModel], ModelConfig]] = {
     "baseline": (Baseline, BaselineConfig()),
-    "agn": (AGN, AGNConfig(modality="ft", support_pathway="registered", push_head="geometry")),
-    "agn-t": (
-        AGN,
-        AGNConfig(modality="ft+tactile", support_pathway="registered", push_head="geometry"),
-    ),
+    "agn": (AGN, AGNConfig(modality="ft", **REGISTERED)),
+    "agn-t": (AGN, AGNConfig(modality="ft+tactile", **REGISTERED)),
     "agn-peb": (AGN, AGNConfig(modality="ft")),
     "agn-t-peb": (AGN, AGNConfig(modality="ft+tactile")),
     "agn-tactile": (AGN, AGNConfig(modality="tactile")),
