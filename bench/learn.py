@@ -66,8 +66,8 @@ from vtdata.store import Dataset, affordance_labels
 from vtdata.touch import TouchStats
 from vtmodels import reference
 from vtmodels.evaluate import fastest_precision
-from vtmodels.map_loss import pixel_auroc, table_margin
 from vtmodels.metrics import auroc
+from vtmodels.nets.map_loss import pixel_auroc, table_margin
 from vtmodels.predict import predict_scores
 from vtmodels.train import make_optimizer, resolve_model
 from vtmodels.train_config import TrainConfig

@@ -1,8 +1,8 @@
 """A map handed the exact mass: ``bench/learn.py --models agn-t-keypoints --true-centre``.
 
 A ceiling, not a model (no model may read the configuration). The first keypoint of a keypoint
-model (``agn-t-keypoints``, :mod:`vtmodels.keypoints`) is replaced, in training and test, by the
-query configuration's true centre of mass in the query image: the pose's origin plus the
+model (``agn-t-keypoints``, :mod:`vtmodels.nets.keypoints`) is replaced, in training and test,
+by the query configuration's true centre of mass in the query image: the pose's origin plus the
 configuration's CoM offset turned by the pose (``Simulator.config_com``, object frame, m, over
 ``m_per_px``), then flipped and turned with the episode's image. The keypoint lines then give
 every pixel its signed distance from the mass along the face's normal, the quantity that
@@ -23,7 +23,7 @@ from torch import nn
 
 from vtdata.flips import flip_points, turn_points
 from vtdata.sim.simulator import Simulator
-from vtmodels.keypoints import KeypointOffsets, offsets_from_points, pixels_to_keypoints
+from vtmodels.nets.keypoints import KeypointOffsets, offsets_from_points, pixels_to_keypoints
 
 CENTRE_KEY = "query_centre"
 

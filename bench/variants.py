@@ -9,7 +9,7 @@ to 5, fp32, one thread), with model config fields replaced by ``--set`` (JSON va
 ``--set push_head='"image"'``), then scores the run as ``vt score`` does on the fold's fixed
 episodes at each k, and prints one line per (k, affordance). ``--vote-start`` and
 ``--rule-start`` replace the registered support pathway's starting vote weight and rule weights
-(:data:`vtmodels.mass_belief.VOTE_START`, :data:`vtmodels.mass_belief.RULE_START`), a
+(:data:`vtmodels.nets.mass_belief.VOTE_START`, :data:`vtmodels.nets.mass_belief.RULE_START`), a
 diagnostic of its initialisation. ``docs/explorations.md`` lists the variants measured so.
 """
 
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-import vtmodels.mass_belief as mass_belief
+import vtmodels.nets.mass_belief as mass_belief
 from vtdata.splits import load_splits
 from vtdata.store import load_dataset
 from vtmodels.scoring import score_run

@@ -1,4 +1,4 @@
-"""The spatial soft-argmax of vtmodels.keypoints against values computed by hand."""
+"""The spatial soft-argmax of vtmodels.nets.keypoints against values computed by hand."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import torch
 
 from tests.test_models import make_batch
 from vtdata.errors import VtError
-from vtmodels.keypoints import (
+from vtmodels.nets.keypoints import (
     MAX_KEYPOINTS,
     MAX_LINES,
     KeypointLines,

@@ -22,7 +22,7 @@ import torch
 from sklearn.metrics import roc_auc_score
 
 from tests.test_models import one_torch_thread
-from vtmodels.map_loss import value_at_points
+from vtmodels.nets.map_loss import value_at_points
 from vtmodels.registry import AffordanceModel
 from vtmodels.train import resolve_model
 from vtmodels.train_config import TrainConfig

@@ -14,13 +14,13 @@ from sklearn.metrics import roc_auc_score
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES, MASK_RADIUS_PX
 from vtdata.store import disk_masks
-from vtmodels.agn import (
+from vtmodels.nets.agn import (
     AGN,
     AGNConfig,
     group_means,
     reduce_channels_by_interpolation,
 )
-from vtmodels.map_loss import pixel_auroc, value_at_points
+from vtmodels.nets.map_loss import pixel_auroc, value_at_points
 from vtmodels.registry import (
     MODELS,
     AffordanceModel,

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from vtdata.registration import Registration, mask_centroids, register, to_query_frame
-from vtmodels.mass_belief import MassBelief, face_normals, moment_arms, rule_votes
+from vtmodels.nets.mass_belief import MassBelief, face_normals, moment_arms, rule_votes
 from vtmodels.support_rule import voted_centres
 
 

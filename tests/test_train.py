@@ -22,8 +22,8 @@ from vtdata.sim import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels, write_dataset
 from vtdata.touch import TouchStats
-from vtmodels.agn import AGNConfig
 from vtmodels.checkpoint import epoch_folders, load_checkpoint
+from vtmodels.nets.agn import AGNConfig
 from vtmodels.predict import predict_batches, predict_maps
 from vtmodels.recipes import RECIPES
 from vtmodels.registry import MODELS

@@ -15,7 +15,7 @@ from vtdata.episodes import EpisodeDataset, make_eval_episodes
 from vtdata.sim import simulate
 from vtdata.sim.simulator import Simulator, to_object_frame
 from vtdata.touch import TouchStats
-from vtmodels.keypoints import offsets_from_points, pixels_to_keypoints, region_centre
+from vtmodels.nets.keypoints import offsets_from_points, pixels_to_keypoints, region_centre
 from vtmodels.registry import build_tiny
 
 true_centre = load_bench("true_centre")

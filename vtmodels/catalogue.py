@@ -33,9 +33,9 @@ DESCRIPTIONS: dict[str, str] = {
     " dense query map",
     "agn": "AGN, paper III-A: vision + F/T, affordance type input, attention loss; dense query"
     " map; supports registered to the query by their masks and read as a mass belief"
-    " (vtmodels.mass_belief)",
+    " (vtmodels.nets.mass_belief)",
     "agn-t": "AGN-T, paper III-A: vision + F/T + 48-d tactile; dense query map; registered"
-    " supports read as a mass belief (vtmodels.mass_belief)",
+    " supports read as a mass belief (vtmodels.nets.mass_belief)",
     "agn-peb": "AGN with the paper's literal support pathway only: support vectors averaged by"
     " outcome and tiled (ablation)",
     "agn-t-peb": "AGN-T with the paper's literal support pathway only: support vectors averaged"
@@ -47,7 +47,7 @@ DESCRIPTIONS: dict[str, str] = {
     "agn-t-onemap": "AGN-T with one map for every affordance (ablation of the per-affordance maps)",
     "agn-t-keypoints": "AGN-T whose dense head also reads each pixel's signed distances to lines"
     " through 4 learned keypoints, the first pulled to the object's centre in training"
-    " (vtmodels.keypoints)",
+    " (vtmodels.nets.keypoints)",
     "baseline-spatial": "baseline with the 11x11 query map and the up-sampling block (ablation)",
     "agn-spatial": "AGN with the 11x11 query map and the up-sampling block (ablation)",
     "agn-t-spatial": "AGN-T with the 11x11 query map and the up-sampling block (ablation)",

@@ -1,8 +1,8 @@
 """Affordance maps and episode scores of a trained model (paper section IV; DESIGN 8).
 
 The score of an episode is the predicted map at the query's manipulation point (nearest pixel,
-:func:`vtmodels.map_loss.value_at_points`, the same rule as the training loss); its label is the
-query's success for the queried affordance. AUROC over episodes is :mod:`vtmodels.metrics`.
+:func:`vtmodels.nets.map_loss.value_at_points`, the same rule as the training loss); its label is
+the query's success for the queried affordance. AUROC over episodes is :mod:`vtmodels.metrics`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from vtmodels.map_loss import value_at_points
+from vtmodels.nets.map_loss import value_at_points
 from vtmodels.registry import AffordanceModel
 from vtmodels.train_loop import autocast, is_channels_last, to_device
 

@@ -66,14 +66,14 @@ class TrainingRecipe:
 #   fast: batch norm, Adam 2e-3, 50 warm  --recipe fast             0.690 / 0.811 / 0.838  174 s
 #
 # Without normalisation the attention map saturates to zero (its disk AUROC 0.05-0.08, see
-# vtmodels.agn) and a larger rate does not help; batch norm is what makes both the map and the
+# vtmodels.nets.agn) and a larger rate does not help; batch norm is what makes both the map and the
 # attention train. It costs about 18 % per bf16 step here (0.38 against 0.32 s), with no slow
 # start (0.40 s per step over the first 150 steps, 0.38 over the next 300). The widths are the
 # paper's (not varied). On sim-vtgp (seen, fold 0) the fast recipe takes AGN-T's grasp to 0.794
 # after 600 steps (centroid 0.706) while its pushes stay near chance, and the baseline's grasp
 # to 0.888 after 300.
 #
-# The plain-table term (table_weight, vtmodels.agn): without it a trained map is as high on the
+# The plain-table term (table_weight, vtmodels.nets.agn): without it a trained map is as high on the
 # empty table as on the object and its maximum lies off the object. The baseline on sim-vtgp
 # (seen, fold 0, bench/learn.py --models baseline --set table_weight=W, 150 / 300 steps):
 #
@@ -99,7 +99,7 @@ class TrainingRecipe:
 #
 # so at the same CPU time the narrow network has taken 2.5 times as many steps.
 #
-# Every map a query decides (label_all_maps, vtmodels.agn): eq. 1 reads only the queried
+# Every map a query decides (label_all_maps, vtmodels.nets.agn): eq. 1 reads only the queried
 # affordance's map at the query's point, but a push's outcome labels all three push maps there
 # (a push that turned cw is a failure of translate and ccw). AGN-T on sim-vtgp (seen, fold 0,
 # narrow, fp32, one thread, seed 0, bench/learn.py --train-auroc), grasp / translate / cw / ccw

@@ -13,8 +13,8 @@ from typing import Any
 import torch
 
 from vtdata.errors import VtError
-from vtmodels.agn import AGN, AGNConfig
-from vtmodels.baseline import Baseline, BaselineConfig
+from vtmodels.nets.agn import AGN, AGNConfig
+from vtmodels.nets.baseline import Baseline, BaselineConfig
 
 ModelConfig = AGNConfig | BaselineConfig
 AffordanceModel = AGN | Baseline  # both: .config, .affordances, forward(batch), loss(batch)

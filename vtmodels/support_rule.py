@@ -6,7 +6,7 @@ no pose: each support's object mask is registered to the query's
 with equal weight), its line (the push direction, or a grasp's closing axis, through its point)
 is carried into the query's frame, and its outcome votes on where the hidden mass lies, for
 each object pixel ``x`` of the query with moment arm ``tau(x)`` about the line
-(:func:`vtmodels.mass_belief.moment_arms`, px, positive clockwise):
+(:func:`vtmodels.nets.mass_belief.moment_arms`, px, positive clockwise):
 
     push turned cw      tau(x) > 0            push translated   |tau(x)| <= 2.5 px
     push turned ccw     tau(x) < 0            stable grasp      |tau(x)| <= 5 px
@@ -26,7 +26,7 @@ import torch
 from vtdata.registration import mask_centroids, register, to_query_frame
 from vtdata.segment import object_mask
 from vtdata.store import Dataset, affordance_labels
-from vtmodels.mass_belief import moment_arms, rule_votes
+from vtmodels.nets.mass_belief import moment_arms, rule_votes
 
 BATCH = 64  # episodes registered at once
 

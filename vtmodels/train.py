@@ -55,7 +55,7 @@ from vtdata.errors import VtError
 from vtdata.splits import Splits, load_splits, make_splits, splits_from_dict, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
 from vtdata.touch import TouchStats
-from vtmodels.map_loss import table_margin
+from vtmodels.nets.map_loss import table_margin
 from vtmodels.recipes import TrainingRecipe
 from vtmodels.registry import (
     AffordanceModel,

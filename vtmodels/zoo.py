@@ -96,7 +96,7 @@ NOTES: dict[str, RecipeNotes] = {
     "baseline": RecipeNotes(
         "baseline",
         "IV-A, IV-B (Tables I-II)",
-        VERES_2020 + ", as reconstructed in vtmodels.baseline",
+        VERES_2020 + ", as reconstructed in vtmodels.nets.baseline",
         _TRAIN_AGN.format(name="baseline") + " --affordance grasp",
     ),
     "agn": RecipeNotes(
@@ -162,7 +162,7 @@ NOTES: dict[str, RecipeNotes] = {
     "baseline-spatial": RecipeNotes(
         "",
         "III-A (11x11 query map and up-sampling block, ablation)",
-        VERES_2020 + ", as reconstructed in vtmodels.baseline",
+        VERES_2020 + ", as reconstructed in vtmodels.nets.baseline",
         _TRAIN_AGN.format(name="baseline-spatial") + " --affordance grasp",
     ),
     "agn-spatial": RecipeNotes(
@@ -180,7 +180,7 @@ NOTES: dict[str, RecipeNotes] = {
     "baseline-tiled": RecipeNotes(
         "",
         "III-A (literal query pathway, ablation)",
-        VERES_2020 + ", as reconstructed in vtmodels.baseline",
+        VERES_2020 + ", as reconstructed in vtmodels.nets.baseline",
         _TRAIN_AGN.format(name="baseline-tiled") + " --affordance grasp",
     ),
     "agn-tiled": RecipeNotes(

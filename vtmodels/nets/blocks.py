@@ -1,7 +1,8 @@
-"""The building blocks of the affordance networks (:mod:`vtmodels.agn`, :mod:`vtmodels.baseline`):
-the image CNNs, the map heads, the channel attention module, the group means and the
-initialisation. Each block's docstring gives its shapes; :mod:`vtmodels.agn` says which paper
-section each one implements and where the paper is silent.
+"""The building blocks of the affordance networks (:mod:`vtmodels.nets.agn`,
+:mod:`vtmodels.nets.baseline`): the image CNNs, the map heads, the channel attention module, the
+group means and the initialisation. Each block's docstring gives its shapes;
+:mod:`vtmodels.nets.agn` says which paper section each one implements and where the paper is
+silent.
 """
 
 from __future__ import annotations

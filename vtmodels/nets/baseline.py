@@ -4,9 +4,10 @@ Veres et al. (RA-L 2020, "Incorporating object intrinsic features within deep gr
 prediction") predict a grasp affordance map from a query image and previous explorations (images
 with their grasp point and outcome, and the wrist F/T reading). The AGN paper (section III-A, IV)
 describes AGN as that network plus an affordance-type branch and a channel attention module with
-its attention loss. We therefore reconstruct the baseline as the AGN of :mod:`vtmodels.agn` with
-those two parts removed, and nothing else changed (same CNNs, fc layers, touch MLP, group means,
-channel reduction and USB), so that a difference in score is the difference the paper studies:
+its attention loss. We therefore reconstruct the baseline as the AGN of
+:mod:`vtmodels.nets.agn` with those two parts removed, and nothing else changed (same CNNs, fc
+layers, touch MLP, group means, channel reduction and USB), so that a difference in score is the
+difference the paper studies:
 
     query image (B,3,88,88) --dense CNN--> (B,64,44,44) --fc as 1x1 conv--> (B,64,44,44)
     support images (B·K,3,88,88) --CNN--> (B·K,64,11,11) --fc--> (B·K,64) ┐
@@ -14,13 +15,13 @@ channel reduction and USB), so that a difference in score is the difference the 
     positive mean, negative mean --> 2 x (B,64), tiled
     concat (B,192,44,44) --conv1x1--> (B,64,44,44) --USB--> (B,1,88,88) --sigmoid--> M
 
-    L = BCE(M(p_q), t)   (+ the plain-table term of vtmodels.agn where a recipe sets it)
+    L = BCE(M(p_q), t)   (+ the plain-table term of vtmodels.nets.agn where a recipe sets it)
 
 Without the affordance input the network answers one affordance: it is trained and scored on
 episodes of ``config.affordance`` only ("one affordance at a time"). Vision + F/T is the
 published setting (``modality="ft"``); the layer widths are those of :class:`AGNConfig`, as
 Veres et al.'s exact widths are not restated in the AGN paper. The query pathway is the AGN's:
-dense by default (see :mod:`vtmodels.agn`), the paper's 11x11 map and up-sampling block as
+dense by default (see :mod:`vtmodels.nets.agn`), the paper's 11x11 map and up-sampling block as
 ``query_pathway="spatial"`` (``baseline-spatial``), the literal tiled vector as
 ``query_pathway="tiled"`` (``baseline-tiled``).
 """
@@ -35,8 +36,8 @@ from torch import nn
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES
 from vtdata.touch import MODALITIES, TOUCH_DIM
-from vtmodels.agn import UPSAMPLE_KERNELS
-from vtmodels.blocks import (
+from vtmodels.nets.agn import UPSAMPLE_KERNELS
+from vtmodels.nets.blocks import (
     FEATURE_GRID,
     ContextBlock,
     ImageCNN,
@@ -50,13 +51,13 @@ from vtmodels.blocks import (
     query_blocks,
     tile,
 )
-from vtmodels.keypoints import KeypointLines, KeypointOffsets, check_keypoints
-from vtmodels.map_loss import Batch, add_table_term, point_bce
+from vtmodels.nets.keypoints import KeypointLines, KeypointOffsets, check_keypoints
+from vtmodels.nets.map_loss import Batch, add_table_term, point_bce
 
 
 @dataclass(frozen=True)
 class BaselineConfig:
-    """Hyper-parameters of :class:`Baseline` (widths as :class:`vtmodels.agn.AGNConfig`)."""
+    """Hyper-parameters of :class:`Baseline` (widths as :class:`vtmodels.nets.agn.AGNConfig`)."""
 
     affordance: str = "grasp"  # the one affordance this model is trained and scored on
     modality: str = "ft"  # Veres et al.: vision + wrist F/T

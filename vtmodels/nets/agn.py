@@ -198,7 +198,7 @@ from torch import nn
 from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 from vtdata.touch import MODALITIES, TOUCH_DIM
-from vtmodels.blocks import (
+from vtmodels.nets.blocks import (
     FEATURE_GRID,
     ChannelAttention,
     ContextBlock,
@@ -214,9 +214,9 @@ from vtmodels.blocks import (
     reduce_channels_by_interpolation,
     tile,
 )
-from vtmodels.keypoints import KeypointLines, KeypointOffsets, check_keypoints, region_centre
-from vtmodels.map_loss import Batch, add_table_term, decided_bce, pixel_auroc, point_bce
-from vtmodels.mass_belief import N_GEOMETRY, MassBelief
+from vtmodels.nets.keypoints import KeypointLines, KeypointOffsets, check_keypoints, region_centre
+from vtmodels.nets.map_loss import Batch, add_table_term, decided_bce, pixel_auroc, point_bce
+from vtmodels.nets.mass_belief import N_GEOMETRY, MassBelief
 
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
 SUPPORT_PATHWAYS = ("peb", "registered")

@@ -1,5 +1,5 @@
-"""The loss terms and scores that every affordance model shares (:mod:`vtmodels.agn`,
-:mod:`vtmodels.baseline`): the map at the query's point, its BCE, the plain-table term, and the
+"""The loss terms and scores that every affordance model shares (:mod:`vtmodels.nets.agn`,
+:mod:`vtmodels.nets.baseline`): the map at the query's point, its BCE, the plain-table term, and the
 AUROC of a map's pixels."""
 
 from __future__ import annotations
