@@ -20,12 +20,12 @@ of an episode is the map at the query's point, as ``vt eval``). One line per eva
 excluded), so the figure does not depend on what else runs on a shared machine; ``s/step`` is
 that time per step over the last interval (it shows a slow start, if any). ``--recipe``,
 ``--lr``, ``--warmup`` and ``--set`` (model config fields, e.g. ``--set norm=none``) choose
-what is measured; every figure for a recipe choice in :data:`vtmodels.recipes.RECIPES` comes from
-this script. After each dataset and setting the reference scorers of :mod:`vtmodels.reference`
-(chance, centroid, oracle) are printed on the same episodes, and the curves are drawn into
-``--png`` (one panel per dataset and setting, mean AUROC over the model's affordances against
-CPU-seconds, the baseline's being grasp alone; the references' mean over every affordance as
-dashed lines).
+what is measured; every figure for a recipe choice in :data:`vtmodels.training.recipes.RECIPES`
+comes from this script. After each dataset and setting the reference scorers of
+:mod:`vtmodels.reference` (chance, centroid, oracle) are printed on the same episodes, and the
+curves are drawn into ``--png`` (one panel per dataset and setting, mean AUROC over the model's
+affordances against CPU-seconds, the baseline's being grasp alone; the references' mean over every
+affordance as dashed lines).
 
 ``--within`` trains and tests on the *same* configurations instead of a fold: a random fifth of
 each configuration's samples (``numpy.random.default_rng(--within-seed)``, configurations in
@@ -69,9 +69,9 @@ from vtmodels.evaluate import fastest_precision
 from vtmodels.metrics import auroc
 from vtmodels.nets.map_loss import pixel_auroc, table_margin
 from vtmodels.predict import predict_scores
-from vtmodels.train import make_optimizer, resolve_model
-from vtmodels.train_config import TrainConfig
-from vtmodels.train_loop import autocast, is_channels_last, to_device, train_one_epoch
+from vtmodels.training.train import make_optimizer, resolve_model
+from vtmodels.training.train_config import TrainConfig
+from vtmodels.training.train_loop import autocast, is_channels_last, to_device, train_one_epoch
 
 K = 5
 PROBES = ("inverted", "no supports")  # --probe-supports: bench/supports.py's modes

@@ -36,7 +36,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from vtmodels.registry import build_model
-from vtmodels.train_loop import autocast, to_device, train_one_epoch
+from vtmodels.training.train_loop import autocast, to_device, train_one_epoch
 
 
 def synthetic_batch(b: int, k: int, touch_dim: int, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -115,8 +115,8 @@ def short_run_auroc(precision: str, epochs: int) -> dict[str, float]:
     from vtdata.touch import TouchStats
     from vtmodels.checkpoint import load_checkpoint
     from vtmodels.predict import predict_scores
-    from vtmodels.train import train
-    from vtmodels.train_config import TrainConfig
+    from vtmodels.training.train import train
+    from vtmodels.training.train_config import TrainConfig
 
     ds = simulate("sim-vtgp", seed=0, scale=1.0)
     splits = splits_from_dict(make_splits(ds, n_folds=5, seed=0))

@@ -4,8 +4,8 @@
         [--setting seen] [--steps 400] [--recipe narrow] [--k 0,1,2,5] [--set field=value ...]
         [--vote-start 2.0] [--rule-start 0,1,1,1] [-o RUN/]
 
-It trains the model as ``vt train`` does (``vtmodels.train.train``: k drawn per episode from 0
-to 5, fp32, one thread), with model config fields replaced by ``--set`` (JSON values, e.g.
+It trains the model as ``vt train`` does (``vtmodels.training.train.train``: k drawn per episode
+from 0 to 5, fp32, one thread), with model config fields replaced by ``--set`` (JSON values, e.g.
 ``--set push_head='"image"'``), then scores the run as ``vt score`` does on the fold's fixed
 episodes at each k, and prints one line per (k, affordance). ``--vote-start`` and
 ``--rule-start`` replace the registered support pathway's starting vote weight and rule weights
@@ -27,8 +27,8 @@ import vtmodels.nets.mass_belief as mass_belief
 from vtdata.splits import load_splits
 from vtdata.store import load_dataset
 from vtmodels.scoring import score_run
-from vtmodels.train import train
-from vtmodels.train_config import TrainConfig
+from vtmodels.training.train import train
+from vtmodels.training.train_config import TrainConfig
 
 
 def main() -> None:

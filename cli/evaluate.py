@@ -12,7 +12,7 @@ from rich.console import Console
 
 from vtdata.errors import VtError
 from vtmodels.budgets import BUDGETS
-from vtmodels.recipes import recipes_help
+from vtmodels.training.recipes import recipes_help
 
 from .leaderboard import print_leaderboard
 from .options import parse_ints, parse_names

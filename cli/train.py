@@ -25,7 +25,7 @@ from rich.progress import (
 )
 
 from vtmodels.catalogue import DESCRIPTIONS, MODALITIES
-from vtmodels.recipes import DEFAULT_RECIPE, recipes_help
+from vtmodels.training.recipes import DEFAULT_RECIPE, recipes_help
 
 
 def _make_command(name: str) -> Any:
@@ -113,8 +113,8 @@ def _make_command(name: str) -> Any:
             False, "--resume", help="Continue the run in the output folder (same options)."
         ),
     ) -> None:
-        from vtmodels.train import train_from_files
-        from vtmodels.train_config import TrainConfig
+        from vtmodels.training.train import train_from_files
+        from vtmodels.training.train_config import TrainConfig
 
         cfg = TrainConfig(
             model=name,

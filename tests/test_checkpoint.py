@@ -20,7 +20,7 @@ from vtdata.splits import make_splits, write_splits
 from vtdata.store import file_sha256, write_dataset
 from vtmodels.checkpoint import bytes_sha256, load_checkpoint, save_checkpoint
 from vtmodels.registry import AffordanceModel, build_tiny, config_to_dict
-from vtmodels.train import train
+from vtmodels.training.train import train
 
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
 ONE_THREAD = {**os.environ, "OMP_NUM_THREADS": "1"}  # for the vt processes the tests start

@@ -159,7 +159,7 @@ def test_the_help_catalogue_names_the_registry() -> None:
 
 
 def test_train_and_eval_help_name_every_recipe_from_the_recipe_table() -> None:
-    from vtmodels.recipes import RECIPES
+    from vtmodels.training.recipes import RECIPES
 
     for args in (("train", "agn-t"), ("eval",)):
         code, out, _ = _start(*args, "--help")

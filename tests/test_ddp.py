@@ -14,8 +14,8 @@ from safetensors.torch import load_file
 
 from tests.test_train import learnable_dataset, tiny_cfg, two_fold
 from vtmodels.checkpoint import load_checkpoint
-from vtmodels.train import resolve_model, train
-from vtmodels.train_state import weights_digest
+from vtmodels.training.train import resolve_model, train
+from vtmodels.training.train_state import weights_digest
 
 BATCH_PER_RANK = 4
 

@@ -30,8 +30,8 @@ from vtmodels.eval_jobs import emit_jobs
 from vtmodels.evaluate import FoldTask, _train_config, evaluate, finished
 from vtmodels.results import VtResultsError, load_result, result_file_name, write_result
 from vtmodels.scoring import score_run
-from vtmodels.train import train
-from vtmodels.train_config import TrainConfig
+from vtmodels.training.train import train
+from vtmodels.training.train_config import TrainConfig
 
 K = 3  # supports per episode: small, so the tests run fast
 FAST = {"budget": "custom", "epochs": 1, "max_steps_per_epoch": 2, "batch_size": 4, "ks": (K,)}

@@ -24,9 +24,9 @@ from sklearn.metrics import roc_auc_score
 from tests.test_models import one_torch_thread
 from vtmodels.nets.map_loss import value_at_points
 from vtmodels.registry import AffordanceModel
-from vtmodels.train import resolve_model
-from vtmodels.train_config import TrainConfig
-from vtmodels.train_loop import train_one_epoch
+from vtmodels.training.train import resolve_model
+from vtmodels.training.train_config import TrainConfig
+from vtmodels.training.train_loop import train_one_epoch
 
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
 

@@ -23,8 +23,8 @@ from vtdata.store import write_dataset
 from vtdata.touch import TouchStats
 from vtmodels.checkpoint import load_checkpoint
 from vtmodels.overlay import affordance_overlay
-from vtmodels.train import train
-from vtmodels.train_config import TrainConfig
+from vtmodels.training.train import train
+from vtmodels.training.train_config import TrainConfig
 
 K = 3
 SCALE = 3

@@ -25,11 +25,11 @@ from vtdata.touch import TouchStats
 from vtmodels.checkpoint import epoch_folders, load_checkpoint
 from vtmodels.nets.agn import AGNConfig
 from vtmodels.predict import predict_batches, predict_maps
-from vtmodels.recipes import RECIPES
 from vtmodels.registry import MODELS
-from vtmodels.train import resolve_model, train, train_from_files
-from vtmodels.train_config import TrainConfig
-from vtmodels.train_loop import evaluate_loss, train_one_epoch
+from vtmodels.training.recipes import RECIPES
+from vtmodels.training.train import resolve_model, train, train_from_files
+from vtmodels.training.train_config import TrainConfig
+from vtmodels.training.train_loop import evaluate_loss, train_one_epoch
 
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
 ONE_THREAD = {**os.environ, "OMP_NUM_THREADS": "1"}  # for the vt processes the tests start

@@ -17,7 +17,7 @@ is data, never code, and reads with the ``safetensors`` and ``json`` packages al
 
 A training run keeps, besides, ``optimizer.safetensors`` (Adam's moments and step counts) and
 ``trainer.json`` (its position and history) in each epoch's folder, for ``--resume``
-(:mod:`vtmodels.train`); :func:`load_checkpoint` does not need them.
+(:mod:`vtmodels.training.train`); :func:`load_checkpoint` does not need them.
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 For every model, setting (``seen``, ``unseen``) and fold of a split file:
 
-1. train the model on the fold's training part (:func:`vtmodels.train.train`, budget below);
+1. train the model on the fold's training part (:func:`vtmodels.training.train.train`, budget
+   below);
 2. score the fold's fixed evaluation episodes, the same list for every model
    (:func:`vtdata.episodes.make_eval_episodes` over the fold's test part, one list per k, saved
    under ``RESULTS/episodes/`` with its sha256): the score of an episode is the predicted map at
@@ -33,13 +34,13 @@ an error, not silently mixed in.
 
 **Budgets** (:data:`vtmodels.budgets.BUDGETS`): the paper trains 1000 epochs with Adam 5e-4
 (section III-A). Each budget names its epochs, its step caps and its training recipe
-(:data:`vtmodels.recipes.RECIPES`); all of them are recorded in every results file (``budget``,
-``epochs``, ``max_steps_per_epoch``, ``max_steps``, ``recipe``):
+(:data:`vtmodels.training.recipes.RECIPES`); all of them are recorded in every results file
+(``budget``, ``epochs``, ``max_steps_per_epoch``, ``max_steps``, ``recipe``):
 
 * ``quick``, 300 optimiser steps per fold, narrow recipe: the chain working on real figures
   (``vt quickstart``).
-* ``cpu``, 600 optimiser steps per fold, narrow recipe (:data:`vtmodels.recipes.RECIPES`: batch
-  norm, Adam 2e-3 after a 50-step warm-up, CNN widths 8, 16, 32). An AGN-T step at batch 32,
+* ``cpu``, 600 optimiser steps per fold, narrow recipe (:data:`vtmodels.training.recipes.RECIPES`:
+  batch norm, Adam 2e-3 after a 50-step warm-up, CNN widths 8, 16, 32). An AGN-T step at batch 32,
   k = 5 takes about 0.5 s in fp32 on one AVX2 core (``bench/learn.py``), so the 50 folds of
   baseline + AGN + AGN-T on sim-vtgp and baseline + AGN on sim-ycbusr, both settings, train in
   about 50 x 600 x 0.5 s / 2 jobs = 2.1 h with ``--jobs 2``, before scoring.
@@ -99,8 +100,8 @@ from vtmodels.results import (
 )
 from vtmodels.roc import plot_k_curves, plot_roc_curves
 from vtmodels.scoring import eval_episodes, score_run
-from vtmodels.train import train
-from vtmodels.train_config import TrainConfig
+from vtmodels.training.train import train
+from vtmodels.training.train_config import TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -116,8 +117,9 @@ LEADERBOARD_FILE = "leaderboard.csv"
 
 
 def _train_config(cfg: EvalConfig, model: str, setting: str, fold: int) -> TrainConfig:
-    """The :class:`vtmodels.train_config.TrainConfig` of one fold under ``cfg`` (resolved). The test
-    loss on the training curve is skipped except for the paper budget: scoring is the test."""
+    """The :class:`vtmodels.training.train_config.TrainConfig` of one fold under ``cfg``
+    (resolved). The test loss on the training curve is skipped except for the paper budget:
+    scoring is the test."""
     return TrainConfig(
         model=model,
         setting=setting,

@@ -15,7 +15,7 @@ from torch.utils.data import DataLoader
 
 from vtmodels.nets.map_loss import value_at_points
 from vtmodels.registry import AffordanceModel
-from vtmodels.train_loop import autocast, is_channels_last, to_device
+from vtmodels.training.train_loop import autocast, is_channels_last, to_device
 
 Batch = dict[str, torch.Tensor]
 

@@ -12,8 +12,8 @@ One source of truth for each part:
   without a registry entry is never listed; :func:`unlisted_models` names registered models that
   lack a recipe (a test keeps it empty);
 * **descriptions** of the affordance models are :data:`vtmodels.registry.DESCRIPTIONS`;
-* **training recipes** of the affordance models are :data:`vtmodels.recipes.RECIPES`: each entry
-  names the one ``vt train`` uses by default (``training_recipe``) and says in its ``train``
+* **training recipes** of the affordance models are :data:`vtmodels.training.recipes.RECIPES`: each
+  entry names the one ``vt train`` uses by default (``training_recipe``) and says in its ``train``
   line what it is and how to get the paper's;
 * **the paper's figures** are :func:`vtmodels.leaderboard.reported_rows` (AUROC, Tables I-III),
   matched on the recipe's name;
@@ -39,9 +39,9 @@ import pandas as pd
 from vtdata.errors import VtError
 from vtmodels import leaderboard
 from vtmodels.catalogue import DESCRIPTIONS
-from vtmodels.recipes import DEFAULT_RECIPE, RECIPES
 from vtmodels.registry import MODELS, config_to_dict
 from vtmodels.results import find_results, load_result
+from vtmodels.training.recipes import DEFAULT_RECIPE, RECIPES
 
 PAPER = (
     'Liang, Fang, Acar, Toh, Sun, Xu, Wu: "Visuo-Tactile Manipulation Planning Using '
@@ -210,7 +210,8 @@ class Recipe:
     reference: str
     train: str
     config: dict[str, Any]
-    training_recipe: str = ""  # vtmodels.recipes.RECIPES name vt train uses ("" for other kinds)
+    # The vtmodels.training.recipes.RECIPES name vt train uses ("" for other kinds).
+    training_recipe: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -1,7 +1,7 @@
 """Training recipes (:data:`RECIPES`): how an affordance model is optimised, by name.
 
 Plain data without torch, so that ``vt train --help`` can list the recipes without importing the
-training code (:mod:`vtmodels.train` uses them).
+training code (:mod:`vtmodels.training.train` uses them).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """What one training run is asked (:class:`TrainConfig`: model, fold, k, epochs, step caps,
-recipe, batch, seed, device, precision, checkpoints); :func:`vtmodels.train.train` runs it.
+recipe, batch, seed, device, precision, checkpoints); :func:`vtmodels.training.train.train` runs it.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from vtdata.errors import VtError
 from vtdata.schema import AFFORDANCES
 from vtdata.splits import SETTINGS
 from vtdata.touch import MODALITIES
-from vtmodels.recipes import DEFAULT_RECIPE, TrainingRecipe, training_recipe
+from vtmodels.training.recipes import DEFAULT_RECIPE, TrainingRecipe, training_recipe
 
 PRECISIONS = ("fp32", "bf16")
 # TrainConfig fields that do not change the weights a run produces: a run may be resumed with

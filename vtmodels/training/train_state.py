@@ -1,7 +1,7 @@
 """The state of a training run beyond its weights, and its run folder: Adam's moments as
 safetensors + JSON, the trainer's position (epoch, step, history, partial sums), each epoch's
 checkpoint folder with the training curve, and resuming from the newest one (see
-:mod:`vtmodels.train`). Nothing is pickled.
+:mod:`vtmodels.training.train`). Nothing is pickled.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from vtmodels.registry import (
     AffordanceModel,
 )
 from vtmodels.results import utc_now
-from vtmodels.train_config import TrainConfig
+from vtmodels.training.train_config import TrainConfig
 
 log = logging.getLogger(__name__)
 

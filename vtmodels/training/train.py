@@ -1,9 +1,9 @@
 """Training an affordance model on one fold: plain functions over ``model.loss`` (DESIGN 8).
 
-* :func:`train_one_epoch` and :func:`evaluate_loss` are the loop (:mod:`vtmodels.train_loop`);
-  :func:`train` runs a whole fold (episodes, touch statistics, Adam, checkpoints, curve) as its
-  :class:`~vtmodels.train_config.TrainConfig` asks, and :func:`train_from_files` is the same
-  from file paths (what ``vt train`` calls).
+* :func:`train_one_epoch` and :func:`evaluate_loss` are the loop
+  (:mod:`vtmodels.training.train_loop`); :func:`train` runs a whole fold (episodes, touch
+  statistics, Adam, checkpoints, curve) as its :class:`~vtmodels.training.train_config.TrainConfig`
+  asks, and :func:`train_from_files` is the same from file paths (what ``vt train`` calls).
 * Optimiser and recipe: Adam with L2 weight decay (``torch.optim.Adam``). A **training recipe**
   (:data:`RECIPES`) names the learning rate, weight decay, schedule and the model fields that go
   with them: ``paper`` is section III-A literally (lr 5e-4, weight decay 2e-4, constant, no
@@ -20,9 +20,9 @@
   ``RUN/checkpoints/epoch_NNNN/`` with ``model.safetensors`` + ``checkpoint.json``
   (:mod:`vtmodels.checkpoint`), ``optimizer.safetensors`` (Adam's moments and step counts) and
   ``trainer.json`` (epoch, step within the epoch, history, partial sums), written by
-  :mod:`vtmodels.train_state`. Because the random state is the epoch number, those files are the
-  whole state: ``resume=True`` continues from the newest folder to the same final weights as an
-  uninterrupted run. ``RUN/model.safetensors`` and ``RUN/checkpoint.json`` are the newest
+  :mod:`vtmodels.training.train_state`. Because the random state is the epoch number, those files
+  are the whole state: ``resume=True`` continues from the newest folder to the same final weights as
+  an uninterrupted run. ``RUN/model.safetensors`` and ``RUN/checkpoint.json`` are the newest
   checkpoint (hard links), ``RUN/curve.png`` the training curve and ``RUN/history.json`` its
   numbers. Nothing is pickled.
 * ``precision="bf16"``: autocast to bfloat16 on CPU (AMX) and CUDA; the maps, the attention and
@@ -56,7 +56,6 @@ from vtdata.splits import Splits, load_splits, make_splits, splits_from_dict, wr
 from vtdata.store import Dataset, file_sha256, load_dataset
 from vtdata.touch import TouchStats
 from vtmodels.nets.map_loss import table_margin
-from vtmodels.recipes import TrainingRecipe
 from vtmodels.registry import (
     AffordanceModel,
     ModelConfig,
@@ -66,9 +65,10 @@ from vtmodels.registry import (
     replace_config,
 )
 from vtmodels.results import git_commit
-from vtmodels.train_config import RESUMABLE_CHANGES, TrainConfig
-from vtmodels.train_loop import Batch, MetricSums, evaluate_loss, train_one_epoch
-from vtmodels.train_state import start_or_resume, weights_digest, write_checkpoint
+from vtmodels.training.recipes import TrainingRecipe
+from vtmodels.training.train_config import RESUMABLE_CHANGES, TrainConfig
+from vtmodels.training.train_loop import Batch, MetricSums, evaluate_loss, train_one_epoch
+from vtmodels.training.train_state import start_or_resume, weights_digest, write_checkpoint
 
 log = logging.getLogger(__name__)
 

@@ -1,6 +1,6 @@
 """The training loop of the affordance models: :func:`train_one_epoch` and :func:`evaluate_loss`
 over ``model.loss(batch)``, with the batch on the device, channels-last and autocast precision
-(see :mod:`vtmodels.train` for a whole run).
+(see :mod:`vtmodels.training.train` for a whole run).
 """
 
 from __future__ import annotations
