@@ -68,7 +68,7 @@ from vtmodels import reference
 from vtmodels.evaluate import fastest_precision
 from vtmodels.metrics import auroc
 from vtmodels.nets.map_loss import pixel_auroc, table_margin
-from vtmodels.predict import predict_scores
+from vtmodels.prediction.predict import predict_scores
 from vtmodels.training.train import make_optimizer, resolve_model
 from vtmodels.training.train_config import TrainConfig
 from vtmodels.training.train_loop import autocast, is_channels_last, to_device, train_one_epoch

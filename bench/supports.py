@@ -32,7 +32,7 @@ from vtdata.store import load_dataset
 from vtdata.touch import TouchStats
 from vtmodels.checkpoint import load_checkpoint
 from vtmodels.metrics import auroc
-from vtmodels.predict import predict_scores
+from vtmodels.prediction.predict import predict_scores
 from vtmodels.scoring import eval_episodes
 
 MODES = ("recorded", "inverted", "no supports")

@@ -114,7 +114,7 @@ def short_run_auroc(precision: str, epochs: int) -> dict[str, float]:
     from vtdata.splits import make_splits, splits_from_dict
     from vtdata.touch import TouchStats
     from vtmodels.checkpoint import load_checkpoint
-    from vtmodels.predict import predict_scores
+    from vtmodels.prediction.predict import predict_scores
     from vtmodels.training.train import train
     from vtmodels.training.train_config import TrainConfig
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from vtmodels.overlay import ALPHA
+from vtmodels.prediction.overlay import ALPHA
 
 
 def predict(
@@ -55,7 +55,7 @@ def predict(
     """Predict one affordance map and draw it as a JET overlay on the image (red high, blue low,
     as in the paper's figures): the argmax ringed in white, explorations made on this same view
     ringed green (success) or red (failure)."""
-    from vtmodels.predict_map import predict_map, write_prediction
+    from vtmodels.prediction.predict_map import predict_map, write_prediction
 
     pred = predict_map(run, image, explorations, affordance=affordance, device=device)
     files = write_prediction(pred, out, scale=scale, alpha=alpha, normalize=normalize)
@@ -90,7 +90,7 @@ def explorations(
     the first as query.png, the others as the explorations of exp.json (point, success, F/T,
     tactile, angle); the query's true point and outcome are recorded under exp.json's source."""
     from vtdata.store import load_dataset
-    from vtmodels.explorations import export_explorations
+    from vtmodels.prediction.explorations import export_explorations
 
     files = export_explorations(
         load_dataset(dataset), config, out, affordance=affordance, k=k, seed=seed

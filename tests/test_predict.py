@@ -22,7 +22,7 @@ from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import write_dataset
 from vtdata.touch import TouchStats
 from vtmodels.checkpoint import load_checkpoint
-from vtmodels.overlay import affordance_overlay
+from vtmodels.prediction.overlay import affordance_overlay
 from vtmodels.training.train import train
 from vtmodels.training.train_config import TrainConfig
 

@@ -23,7 +23,7 @@ from vtdata.segment import object_mask
 from vtdata.store import Dataset
 from vtdata.touch import TouchStats
 from vtmodels.metrics import auroc
-from vtmodels.predict import predict_scores
+from vtmodels.prediction.predict import predict_scores
 from vtmodels.reference import centroid_scores
 from vtmodels.registry import build_tiny
 

@@ -24,7 +24,7 @@ from vtdata.store import Dataset, affordance_labels, write_dataset
 from vtdata.touch import TouchStats
 from vtmodels.checkpoint import epoch_folders, load_checkpoint
 from vtmodels.nets.agn import AGNConfig
-from vtmodels.predict import predict_batches, predict_maps
+from vtmodels.prediction.predict import predict_batches, predict_maps
 from vtmodels.registry import MODELS
 from vtmodels.training.recipes import RECIPES
 from vtmodels.training.train import resolve_model, train, train_from_files

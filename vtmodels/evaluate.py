@@ -7,8 +7,8 @@ For every model, setting (``seen``, ``unseen``) and fold of a split file:
 2. score the fold's fixed evaluation episodes, the same list for every model
    (:func:`vtdata.episodes.make_eval_episodes` over the fold's test part, one list per k, saved
    under ``RESULTS/episodes/`` with its sha256): the score of an episode is the predicted map at
-   the query's point (:func:`vtmodels.predict.predict_scores`, nearest pixel, forward pass in the
-   training precision), its label the query's success for the queried affordance;
+   the query's point (:func:`vtmodels.prediction.predict.predict_scores`, nearest pixel, forward
+   pass in the training precision), its label the query's success for the queried affordance;
 3. write one results file (:mod:`vtmodels.results`) with the AUROC per (affordance, k).
 
 A model answers the affordances it was built for (``model.affordances``; the baseline answers one,

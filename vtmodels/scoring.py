@@ -27,7 +27,7 @@ from vtmodels.budgets import (
 )
 from vtmodels.checkpoint import load_checkpoint
 from vtmodels.eval_config import episode_seed, episodes_path
-from vtmodels.predict import predict_scores
+from vtmodels.prediction.predict import predict_scores
 from vtmodels.reference import REFERENCES, score_reference
 from vtmodels.results import (
     RESULTS_FORMAT,

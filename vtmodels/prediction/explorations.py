@@ -47,7 +47,7 @@ from vtdata.errors import VtError
 from vtdata.jsonfile import read_json
 from vtdata.store import Dataset, affordance_labels
 from vtdata.touch import TACTILE_FRAME
-from vtmodels import overlay
+from vtmodels.prediction import overlay
 
 EXPLORATIONS_FORMAT = 1
 TOP_LEVEL_FIELDS = ("vt_explorations", "explorations", "source")

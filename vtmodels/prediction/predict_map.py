@@ -5,7 +5,7 @@ What ``vt predict RUN/ IMAGE --affordance grasp --explorations EXP.json -o MAP.p
 query image, the affordance type and the previous explorations of the same object).
 
 **EXP.json** lists the previous explorations of the object shown in IMAGE; its format and
-reader are in :mod:`vtmodels.explorations`.
+reader are in :mod:`vtmodels.prediction.explorations`.
 
 **The model's input** is built by the episode loader itself: the query and the explorations
 become a small in-memory :class:`vtdata.store.Dataset` (one configuration, the affordance's
@@ -35,9 +35,9 @@ from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader
 from vtdata.errors import VtError
 from vtdata.store import Dataset
 from vtdata.touch import TOUCH_DIM, TouchStats
-from vtmodels import overlay
 from vtmodels.checkpoint import META_FILE, VtCheckpointError, checkpoint_folder, load_checkpoint
-from vtmodels.explorations import (
+from vtmodels.prediction import overlay
+from vtmodels.prediction.explorations import (
     Exploration,
     VtPredictError,
     check_readings,
@@ -99,7 +99,7 @@ def episode_dataset(
         ft=ft.astype(np.float32),
         tactile=tactile.astype(np.float32),
         pose=np.full((n, 3), np.nan, np.float32),
-        provenance={"generator": "vtmodels.predict_map.episode_dataset"},
+        provenance={"generator": "vtmodels.prediction.predict_map.episode_dataset"},
     )
 
 
@@ -335,8 +335,8 @@ def render_overlay(
     alpha: float = overlay.ALPHA,
     normalize: bool = False,
 ) -> np.ndarray:
-    """The overlay picture of :mod:`vtmodels.overlay` for ``pred``: uint8 [88 s, 88 s, 3] RGB,
-    argmax ringed in white, explorations made on the query's own view ringed green/red."""
+    """The overlay picture of :mod:`vtmodels.prediction.overlay` for ``pred``: uint8 [88 s, 88 s, 3]
+    RGB, argmax ringed in white, explorations made on the query's own view ringed green/red."""
     marks = [
         (float(e.point[0]), float(e.point[1]), e.success)
         for e, same in zip(pred.explorations, pred.same_view, strict=True)
