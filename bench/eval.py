@@ -6,8 +6,8 @@
                                    [-o DIR] [--data DATA.h5]
 
 Simulates ``--profile`` at ``--scale`` (or takes ``--data``), runs
-:func:`vtmodels.evaluate.evaluate` into a fresh folder (``-o``, default a temporary one) and
-prints, from the results files:
+:func:`vtmodels.evaluation.evaluate.evaluate` into a fresh folder (``-o``, default a temporary one)
+and prints, from the results files:
 
 * per (model, setting, fold): training-loop seconds (``train_s``, from the checkpoint), the wall
   seconds of the whole training call (``train_wall_s``: data, episodes, checkpoints, curve),
@@ -33,8 +33,8 @@ import torch
 from vtdata.sim import simulate
 from vtdata.store import write_dataset
 from vtmodels.budgets import BUDGETS
-from vtmodels.eval_config import EvalConfig
-from vtmodels.evaluate import evaluate
+from vtmodels.evaluation.eval_config import EvalConfig
+from vtmodels.evaluation.evaluate import evaluate
 
 
 def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:

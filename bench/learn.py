@@ -22,10 +22,10 @@ that time per step over the last interval (it shows a slow start, if any). ``--r
 ``--lr``, ``--warmup`` and ``--set`` (model config fields, e.g. ``--set norm=none``) choose
 what is measured; every figure for a recipe choice in :data:`vtmodels.training.recipes.RECIPES`
 comes from this script. After each dataset and setting the reference scorers of
-:mod:`vtmodels.reference` (chance, centroid, oracle) are printed on the same episodes, and the
-curves are drawn into ``--png`` (one panel per dataset and setting, mean AUROC over the model's
-affordances against CPU-seconds, the baseline's being grasp alone; the references' mean over every
-affordance as dashed lines).
+:mod:`vtmodels.evaluation.reference` (chance, centroid, oracle) are printed on the same episodes,
+and the curves are drawn into ``--png`` (one panel per dataset and setting, mean AUROC over the
+model's affordances against CPU-seconds, the baseline's being grasp alone; the references' mean over
+every affordance as dashed lines).
 
 ``--within`` trains and tests on the *same* configurations instead of a fold: a random fifth of
 each configuration's samples (``numpy.random.default_rng(--within-seed)``, configurations in
@@ -64,8 +64,8 @@ from vtdata.sim import simulate
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
 from vtdata.touch import TouchStats
-from vtmodels import reference
-from vtmodels.evaluate import fastest_precision
+from vtmodels.evaluation import reference
+from vtmodels.evaluation.evaluate import fastest_precision
 from vtmodels.metrics import auroc
 from vtmodels.nets.map_loss import pixel_auroc, table_margin
 from vtmodels.prediction.predict import predict_scores
@@ -294,8 +294,8 @@ def format_point(p: dict[str, Any]) -> str:
 def reference_rows(
     ds: Dataset, profile: str, setting: str, args: argparse.Namespace
 ) -> list[dict[str, Any]]:
-    """The reference scorers' (:mod:`vtmodels.reference`) test AUROC per affordance on the same
-    episodes as the models."""
+    """The reference scorers' (:mod:`vtmodels.evaluation.reference`) test AUROC per affordance on
+    the same episodes as the models."""
     train_index, test_index = parts(ds, setting, args)
     episodes = make_eval_episodes(ds, test_index, k=K, seed=0).episodes
     queries = np.array([e["query"] for e in episodes])

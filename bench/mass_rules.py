@@ -1,8 +1,8 @@
 """How much can the explorations tell? ``python bench/mass_rules.py DATA.h5 --splits S``
 
-The ``centroid`` reference row (:mod:`vtmodels.reference`) scores a query from the object's
-visual centroid: it knows where the object is, not where its mass is. This script scores the
-same fixed evaluation episodes as ``vt eval`` (per setting and fold, k supports) with the same
+The ``centroid`` reference row (:mod:`vtmodels.evaluation.reference`) scores a query from the
+object's visual centroid: it knows where the object is, not where its mass is. This script scores
+the same fixed evaluation episodes as ``vt eval`` (per setting and fold, k supports) with the same
 rule read about other centres, on a simulated dataset (it needs the true poses):
 
 * ``centroid``: the area centroid of the object (the pose's origin), what an image can show;
@@ -51,9 +51,9 @@ from vtdata.sim import grasp as G
 from vtdata.sim.simulator import Simulator, to_object_frame
 from vtdata.splits import load_splits
 from vtdata.store import affordance_labels, load_dataset
+from vtmodels.evaluation.reference import centroid_scores
+from vtmodels.evaluation.scoring import eval_episodes
 from vtmodels.metrics import auroc, format_mean_sd, summarize_folds
-from vtmodels.reference import centroid_scores
-from vtmodels.scoring import eval_episodes
 
 RULES = ("centroid", "com", "com-sym", "touch", "ft")
 LIFTED_N = 0.5  # a support grasp whose F/T fz exceeds this (N) held the object's weight

@@ -4,8 +4,8 @@
 
 Simulates ``sim-ycbusr`` and ``sim-vtgp`` (seed, scale), makes the five-fold split of each, draws
 every fold's fixed evaluation episodes as ``vt eval`` does and scores the reference scorers of
-:mod:`vtmodels.reference` on them. Prints AUROC mean ± sd over the folds (ddof 1) per dataset,
-setting and affordance, and the seconds each scorer took.
+:mod:`vtmodels.evaluation.reference` on them. Prints AUROC mean ± sd over the folds (ddof 1) per
+dataset, setting and affordance, and the seconds each scorer took.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ import numpy as np
 
 from vtdata.sim import simulate
 from vtdata.splits import make_splits, splits_from_dict
+from vtmodels.evaluation.reference import REFERENCES, references_for, score_reference
+from vtmodels.evaluation.scoring import eval_episodes
 from vtmodels.metrics import format_mean_sd, summarize_folds
-from vtmodels.reference import REFERENCES, references_for, score_reference
-from vtmodels.scoring import eval_episodes
 
 
 def main() -> None:

@@ -31,9 +31,9 @@ from vtdata.splits import load_splits
 from vtdata.store import load_dataset
 from vtdata.touch import TouchStats
 from vtmodels.checkpoint import load_checkpoint
+from vtmodels.evaluation.scoring import eval_episodes
 from vtmodels.metrics import auroc
 from vtmodels.prediction.predict import predict_scores
-from vtmodels.scoring import eval_episodes
 
 MODES = ("recorded", "inverted", "no supports")
 

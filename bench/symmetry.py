@@ -44,8 +44,8 @@ from vtdata.sim.simulator import Simulator
 from vtdata.sim.visible import image_oracle, quarter_turns, taught_oracle, visible_oracle
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
+from vtmodels.evaluation.reference import reference_scores
 from vtmodels.metrics import auroc
-from vtmodels.reference import reference_scores
 
 
 def fold_scores(

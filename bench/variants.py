@@ -26,7 +26,7 @@ import torch
 import vtmodels.nets.mass_belief as mass_belief
 from vtdata.splits import load_splits
 from vtdata.store import load_dataset
-from vtmodels.scoring import score_run
+from vtmodels.evaluation.scoring import score_run
 from vtmodels.training.train import train
 from vtmodels.training.train_config import TrainConfig
 

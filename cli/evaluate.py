@@ -22,14 +22,14 @@ _BUDGET_HELP = "; ".join(f"{b.name}: {b.description}" for b in BUDGETS.values())
 
 
 if TYPE_CHECKING:
-    from vtmodels.evaluate import EvalSummary
+    from vtmodels.evaluation.evaluate import EvalSummary
 
 
 def print_summary(summary: EvalSummary, console: Console) -> None:
     """The leaderboard of this evaluation beside the paper's figures for the same dataset."""
     import pandas as pd
 
-    from vtmodels.leaderboard import paper_dataset, reported_rows
+    from vtmodels.evaluation.leaderboard import paper_dataset, reported_rows
 
     df = summary.leaderboard
     if df is not None and len(df):
@@ -136,9 +136,9 @@ def eval_command(
     """Cross-validate models: train each on every fold's training part, score the fold's fixed
     episodes (the same for every model), write one results file per (model, setting, fold),
     the leaderboard CSV (AUROC mean ± sd over folds, ddof = 1) and ROC curve PNGs."""
-    from vtmodels.eval_config import EvalConfig
-    from vtmodels.eval_jobs import emit_jobs
-    from vtmodels.evaluate import collect, evaluate
+    from vtmodels.evaluation.eval_config import EvalConfig
+    from vtmodels.evaluation.eval_jobs import emit_jobs
+    from vtmodels.evaluation.evaluate import collect, evaluate
 
     console = Console()
     if collect_only:

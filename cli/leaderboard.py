@@ -37,7 +37,7 @@ def print_leaderboard(
     df: pd.DataFrame, console: Console, markdown: bool = False, compare: bool = False
 ) -> None:
     """Print the leaderboard view (``compare``: models side by side) as a table or Markdown."""
-    from vtmodels.leaderboard import show_frame, side_by_side, to_markdown
+    from vtmodels.evaluation.leaderboard import show_frame, side_by_side, to_markdown
 
     view = side_by_side(df) if compare else show_frame(df)
     if markdown:
@@ -62,7 +62,7 @@ def export_command(
 ) -> None:
     """Write the leaderboard CSV: one row per (model, dataset, setting, affordance, k, metric),
     per-fold AUROC in fold_0..fold_4, mean and sample sd (ddof = 1) over the defined folds."""
-    from vtmodels.leaderboard import export, write_csv
+    from vtmodels.evaluation.leaderboard import export, write_csv
 
     if output.exists() and output.is_dir():
         raise VtError(f"{output}: is a folder, expected a CSV file name")
@@ -85,7 +85,7 @@ def show_command(
     ),
 ) -> None:
     """Show the leaderboard of a results folder as a terminal table or as Markdown."""
-    from vtmodels.leaderboard import export
+    from vtmodels.evaluation.leaderboard import export
 
     df = export(results, include_reported=include_reported)
     print_leaderboard(df, Console(), markdown=markdown, compare=compare)

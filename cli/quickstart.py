@@ -59,8 +59,8 @@ def quickstart_command(
     (5 folds) -> train and score the models on the asked folds (default: baseline and AGN-T on
     fold 0 of the seen setting, 300 steps each) -> the leaderboard beside the chance, centroid
     and oracle rows of the same episodes and the paper's figures."""
-    from vtmodels.eval_config import EvalConfig
-    from vtmodels.evaluate import fastest_precision, quickstart
+    from vtmodels.evaluation.eval_config import EvalConfig
+    from vtmodels.evaluation.evaluate import fastest_precision, quickstart
 
     console = Console()
     only = None if folds.strip() == "all" else parse_ints(folds, "--folds")

@@ -10,7 +10,7 @@ from rich.console import Console
 
 from .options import parse_ints
 
-# vtmodels.reference.REFERENCES, spelt here so that `vt score --help` imports no torch
+# vtmodels.evaluation.reference.REFERENCES, spelt here so that `vt score --help` imports no torch
 REFERENCE_NAMES = ("chance", "centroid", "supports", "taught-oracle", "visible-oracle", "oracle")
 _REFERENCE_HELP = ", ".join(REFERENCE_NAMES)
 
@@ -48,7 +48,7 @@ def score(
     ),
 ) -> None:
     """Score a run: AUROC per affordance and k from the map value at each query's point."""
-    from vtmodels.scoring import score_to_file
+    from vtmodels.evaluation.scoring import score_to_file
 
     path = score_to_file(
         run,

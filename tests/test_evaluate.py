@@ -25,11 +25,11 @@ from vtdata.sim import simulate
 from vtdata.splits import load_splits, make_splits, write_splits
 from vtdata.store import file_sha256, load_dataset, write_dataset
 from vtmodels.budgets import BUDGETS
-from vtmodels.eval_config import EvalConfig, episode_seed, run_dir_for
-from vtmodels.eval_jobs import emit_jobs
-from vtmodels.evaluate import FoldTask, _train_config, evaluate, finished
+from vtmodels.evaluation.eval_config import EvalConfig, episode_seed, run_dir_for
+from vtmodels.evaluation.eval_jobs import emit_jobs
+from vtmodels.evaluation.evaluate import FoldTask, _train_config, evaluate, finished
+from vtmodels.evaluation.scoring import score_run
 from vtmodels.results import VtResultsError, load_result, result_file_name, write_result
-from vtmodels.scoring import score_run
 from vtmodels.training.train import train
 from vtmodels.training.train_config import TrainConfig
 
@@ -334,7 +334,7 @@ def test_emit_jobs_commands_reproduce_evaluate(
         cfg.resolved(),
     )  # fmt: skip
     ds = load_dataset(data_file)
-    evaluate_one = __import__("vtmodels.evaluate", fromlist=["run_task"]).run_task
+    evaluate_one = __import__("vtmodels.evaluation.evaluate", fromlist=["run_task"]).run_task
     direct.mkdir()
     evaluate_one(task, ds, load_splits(jobs / "splits.json", ds))
     name = result_file_name("agn-t", "unseen", 0)

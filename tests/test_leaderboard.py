@@ -15,7 +15,7 @@ import pytest
 from sklearn.metrics import roc_auc_score
 
 from tests.test_metrics import build_result
-from vtmodels.leaderboard import (
+from vtmodels.evaluation.leaderboard import (
     COLUMNS,
     EXTRA_COLUMNS,
     export,
@@ -24,8 +24,8 @@ from vtmodels.leaderboard import (
     to_markdown,
     write_csv,
 )
+from vtmodels.evaluation.roc import plot_k_curves, plot_roc_curves
 from vtmodels.results import VtResultsError, load_results, result_file_name, write_result
-from vtmodels.roc import plot_k_curves, plot_roc_curves
 
 DESIGN_COLUMNS = (
     "model,dataset,source,setting,affordance,k,metric,mean,std,ddof,n_folds,fold_0,fold_1,fold_2,"

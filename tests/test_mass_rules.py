@@ -167,7 +167,7 @@ def test_quarter_turns_of_shapes_worked_by_hand() -> None:
 
 def test_a_half_turn_symmetry_leaves_the_sides_of_a_push_line_to_the_centroid() -> None:
     mr = load_bench("mass_rules")
-    from vtmodels.reference import centroid_scores
+    from vtmodels.evaluation.reference import centroid_scores
 
     rng = np.random.default_rng(11)
     m_per_px, n = 0.0025, 30

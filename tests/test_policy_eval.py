@@ -96,7 +96,7 @@ def test_argmax_attempt_scores_the_map_peak() -> None:
 
 
 def test_leaderboard_rows_have_the_leaderboard_columns_and_table_iv() -> None:
-    from vtmodels.leaderboard import COLUMNS
+    from vtmodels.evaluation.leaderboard import COLUMNS
 
     results = {
         "config": {"seed": 0},

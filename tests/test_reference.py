@@ -16,14 +16,14 @@ from vtdata.segment import table_masks
 from vtdata.sim.simulate import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict, write_splits
 from vtdata.store import Dataset, affordance_labels, file_sha256, write_dataset
-from vtmodels.reference import (
+from vtmodels.evaluation.reference import (
     centroid_scores,
     object_centroid,
     references_for,
     score_reference,
 )
+from vtmodels.evaluation.scoring import eval_episodes
 from vtmodels.results import load_result, result_file_name, write_result
-from vtmodels.scoring import eval_episodes
 
 
 def test_object_centroid_ignores_the_shadow() -> None:
@@ -152,6 +152,6 @@ def test_vt_score_runs_a_reference(
 def test_vt_score_knows_the_reference_names() -> None:
     from vtcli.score import REFERENCE_NAMES
 
-    from vtmodels.reference import REFERENCES
+    from vtmodels.evaluation.reference import REFERENCES
 
     assert REFERENCE_NAMES == REFERENCES

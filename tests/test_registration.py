@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from vtdata.registration import Registration, mask_centroids, register, to_query_frame
+from vtmodels.evaluation.support_rule import voted_centres
 from vtmodels.nets.mass_belief import MassBelief, face_normals, moment_arms, rule_votes
-from vtmodels.support_rule import voted_centres
 
 
 def _rectangle(cx: float, cy: float, half_w: float, half_h: float, theta: float) -> np.ndarray:

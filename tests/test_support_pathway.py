@@ -22,9 +22,9 @@ from vtdata.registration import register
 from vtdata.segment import object_mask
 from vtdata.store import Dataset
 from vtdata.touch import TouchStats
+from vtmodels.evaluation.reference import centroid_scores
 from vtmodels.metrics import auroc
 from vtmodels.prediction.predict import predict_scores
-from vtmodels.reference import centroid_scores
 from vtmodels.registry import build_tiny
 
 CELL = 8.0

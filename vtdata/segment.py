@@ -1,7 +1,7 @@
 """The object's pixels in a top-down image: the table is what the border shows.
 
-Used by the ``centroid`` reference scorer (:mod:`vtmodels.reference`) and by training, where the
-table around the object is a place where no grasp or push succeeds
+Used by the ``centroid`` reference scorer (:mod:`vtmodels.evaluation.reference`) and by training,
+where the table around the object is a place where no grasp or push succeeds
 (:class:`vtdata.episodes.EpisodeDataset`, ``table_margin``).
 """
 

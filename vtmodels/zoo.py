@@ -15,10 +15,10 @@ One source of truth for each part:
 * **training recipes** of the affordance models are :data:`vtmodels.training.recipes.RECIPES`: each
   entry names the one ``vt train`` uses by default (``training_recipe``) and says in its ``train``
   line what it is and how to get the paper's;
-* **the paper's figures** are :func:`vtmodels.leaderboard.reported_rows` (AUROC, Tables I-III),
-  matched on the recipe's name;
+* **the paper's figures** are :func:`vtmodels.evaluation.leaderboard.reported_rows` (AUROC, Tables
+  I-III), matched on the recipe's name;
 * **local results** are the results files written by :mod:`vtmodels.results` under a folder,
-  folded over folds by :func:`vtmodels.leaderboard.rows_from_results`; the best run per
+  folded over folds by :func:`vtmodels.evaluation.leaderboard.rows_from_results`; the best run per
   (dataset, setting, affordance, k, metric) is the one with the highest mean.
 
 The paper is Liang, Fang, Acar, Toh, Sun, Xu and Wu, "Visuo-Tactile Manipulation Planning Using
@@ -37,8 +37,8 @@ from typing import Any
 import pandas as pd
 
 from vtdata.errors import VtError
-from vtmodels import leaderboard
 from vtmodels.catalogue import DESCRIPTIONS
+from vtmodels.evaluation import leaderboard
 from vtmodels.registry import MODELS, config_to_dict
 from vtmodels.results import find_results, load_result
 from vtmodels.training.recipes import DEFAULT_RECIPE, RECIPES

@@ -91,8 +91,8 @@ def train_affordance_models(
 ) -> tuple[dict[str, Path], Path]:
     """Step 1 when no runs are given: ``vt eval`` of the three models on the one fold, with the
     budget's training budget, into ``out``. Returns the runs and the split file."""
-    from vtmodels.eval_config import EvalConfig
-    from vtmodels.evaluate import SPLITS_FILE, evaluate
+    from vtmodels.evaluation.eval_config import EvalConfig
+    from vtmodels.evaluation.evaluate import SPLITS_FILE, evaluate
 
     ecfg = EvalConfig(
         models=NON_RL,
@@ -163,7 +163,7 @@ def run_plan(
 ) -> dict[str, Any]:
     """``vt plan`` (see the module docstring); returns the policy results document, whose
     ``run.plan`` records the budget, the runs used and the seconds of every step."""
-    from vtmodels.evaluate import SPLITS_FILE
+    from vtmodels.evaluation.evaluate import SPLITS_FILE
     from vtmodels.rl.policy_eval import PolicyEvalConfig, PolicyRuns, eval_policy
 
     t0 = time.perf_counter()

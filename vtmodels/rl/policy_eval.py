@@ -446,7 +446,12 @@ def leaderboard_rows(results: Mapping[str, Any], include_reported: bool = False)
     ``include_reported``, the paper's Table IV rows (``source = "paper"``) are added."""
     import pandas as pd
 
-    from vtmodels.leaderboard import COLUMNS, EXTRA_COLUMNS, N_FOLD_COLUMNS, paper_dataset
+    from vtmodels.evaluation.leaderboard import (
+        COLUMNS,
+        EXTRA_COLUMNS,
+        N_FOLD_COLUMNS,
+        paper_dataset,
+    )
 
     info = results.get("run", {})
     rows = []
@@ -525,7 +530,7 @@ def write_policy_results(
     results: Mapping[str, Any], out_dir: str | os.PathLike[str], include_reported: bool = True
 ) -> tuple[Path, Path]:
     """Write ``policy_results.json`` and ``policy_leaderboard.csv`` to ``out_dir`` atomically."""
-    from vtmodels.leaderboard import write_csv
+    from vtmodels.evaluation.leaderboard import write_csv
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

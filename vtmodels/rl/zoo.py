@@ -25,8 +25,8 @@ from typing import Any
 
 import pandas as pd
 
-from vtmodels import leaderboard
 from vtmodels import zoo as affordance_zoo
+from vtmodels.evaluation import leaderboard
 from vtmodels.results import VtResultsError
 from vtmodels.rl import explore_env, policy_eval
 from vtmodels.rl.dqn import DQNConfig

@@ -1,6 +1,6 @@
 """Cross-validation as jobs for a cluster scheduler (``vt eval --emit-jobs``): one
 ``vt train`` and one ``vt score`` shell command per unfinished (model, setting, fold) of an
-evaluation folder prepared by :mod:`vtmodels.evaluate`, then ``vt eval --collect``.
+evaluation folder prepared by :mod:`vtmodels.evaluation.evaluate`, then ``vt eval --collect``.
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import shlex
 from pathlib import Path
 
 from vtdata.errors import VtError
-from vtmodels.eval_config import EvalConfig, run_dir_for
-from vtmodels.evaluate import FoldTask, curve_every, finished, prepare
+from vtmodels.evaluation.eval_config import EvalConfig, run_dir_for
+from vtmodels.evaluation.evaluate import FoldTask, curve_every, finished, prepare
 
 # --------------------------------------------------------------------------------------------
 # Jobs for a cluster scheduler

@@ -13,9 +13,9 @@ each object pixel ``x`` of the query with moment arm ``tau(x)`` about the line
     mixed push, failed grasp: no vote
 
 The mass estimate is the mean of the object pixels with the most votes, and the episode is
-scored by the ``centroid`` rule (:func:`vtmodels.reference.centroid_scores`) about it instead of
-about the centroid. With no supports every pixel ties and the rule is ``centroid``. It needs
-only images, points, angles and outcomes, so it is computable on real data too.
+scored by the ``centroid`` rule (:func:`vtmodels.evaluation.reference.centroid_scores`) about it
+instead of about the centroid. With no supports every pixel ties and the rule is ``centroid``. It
+needs only images, points, angles and outcomes, so it is computable on real data too.
 """
 
 from __future__ import annotations
@@ -66,8 +66,8 @@ def voted_centres(
 
 def episode_centres(ds: Dataset, queries: np.ndarray, supports: np.ndarray) -> np.ndarray:
     """The rule's mass estimate (x, y) px for episodes of ``ds`` (query samples [n], support
-    samples [n, k]); float64 [n, 2]. :func:`vtmodels.reference.reference_scores` scores about
-    it."""
+    samples [n, k]); float64 [n, 2]. :func:`vtmodels.evaluation.reference.reference_scores` scores
+    about it."""
     queries = np.asarray(queries, np.int64)
     supports = np.asarray(supports, np.int64).reshape(queries.size, -1)
     labels_all = affordance_labels(ds.action, ds.outcome)

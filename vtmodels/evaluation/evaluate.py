@@ -51,9 +51,10 @@ an error, not silently mixed in.
 ``torch.set_num_threads(max(1, cores // N))``. Results are deterministic for a given ``jobs``
 (CPU training is seeded); a different thread count can change the last float bits of training.
 
-The parts beside this module: :mod:`vtmodels.eval_config` (what runs and where each part is
-written), :mod:`vtmodels.scoring` (one trained run scored on the fixed episodes; ``vt score``)
-and :mod:`vtmodels.eval_jobs` (the same folds as shell commands for a cluster scheduler).
+The parts beside this module: :mod:`vtmodels.evaluation.eval_config` (what runs and where each part
+is written), :mod:`vtmodels.evaluation.scoring` (one trained run scored on the fixed episodes;
+``vt score``) and :mod:`vtmodels.evaluation.eval_jobs` (the same folds as shell commands for a
+cluster scheduler).
 """
 
 from __future__ import annotations
@@ -87,9 +88,11 @@ from vtmodels.budgets import (
     QUICKSTART_SCALE,
     QUICKSTART_SETTINGS,
 )
-from vtmodels.eval_config import EvalConfig, run_dir_for
-from vtmodels.leaderboard import rows_from_results, write_csv
-from vtmodels.reference import REFERENCES, references_for, score_reference
+from vtmodels.evaluation.eval_config import EvalConfig, run_dir_for
+from vtmodels.evaluation.leaderboard import rows_from_results, write_csv
+from vtmodels.evaluation.reference import REFERENCES, references_for, score_reference
+from vtmodels.evaluation.roc import plot_k_curves, plot_roc_curves
+from vtmodels.evaluation.scoring import eval_episodes, score_run
 from vtmodels.registry import model_entry
 from vtmodels.results import (
     VtResultsError,
@@ -98,8 +101,6 @@ from vtmodels.results import (
     result_file_name,
     write_result,
 )
-from vtmodels.roc import plot_k_curves, plot_roc_curves
-from vtmodels.scoring import eval_episodes, score_run
 from vtmodels.training.train import train
 from vtmodels.training.train_config import TrainConfig
 
@@ -334,8 +335,8 @@ def _write_references(
     out_dir: Path,
     episodes_sha: str,
 ) -> None:
-    """The reference rows (:mod:`vtmodels.reference`) of one (setting, fold), on its episodes;
-    a file already there for the same split and episodes is kept."""
+    """The reference rows (:mod:`vtmodels.evaluation.reference`) of one (setting, fold), on its
+    episodes; a file already there for the same split and episodes is kept."""
     for name in references_for(ds, setting):
         path = out_dir / result_file_name(name, setting, fold)
         if path.exists():

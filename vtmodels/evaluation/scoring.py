@@ -26,9 +26,9 @@ from vtmodels.budgets import (
     CUSTOM_BUDGET,
 )
 from vtmodels.checkpoint import load_checkpoint
-from vtmodels.eval_config import episode_seed, episodes_path
+from vtmodels.evaluation.eval_config import episode_seed, episodes_path
+from vtmodels.evaluation.reference import REFERENCES, score_reference
 from vtmodels.prediction.predict import predict_scores
-from vtmodels.reference import REFERENCES, score_reference
 from vtmodels.results import (
     RESULTS_FORMAT,
     canonical_sha256,
@@ -243,8 +243,8 @@ def score_to_file(
 ) -> Path:
     """:func:`score_run` on files, writing ``out_dir/<model>_<setting>_fold<F>.result.json``.
     Budget keys not given come from the run's checkpoint. ``run_dir`` may also name a reference
-    scorer (:data:`vtmodels.reference.REFERENCES`, when no such folder exists): it is scored on
-    the same fixed episodes and written like a model's results."""
+    scorer (:data:`vtmodels.evaluation.reference.REFERENCES`, when no such folder exists): it is
+    scored on the same fixed episodes and written like a model's results."""
     ds = load_dataset(data_path)
     splits = load_splits(splits_path, ds, dataset_sha256=file_sha256(data_path))
     if str(run_dir) in REFERENCES and not Path(run_dir).exists():

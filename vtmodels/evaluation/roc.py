@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 
 from vtdata import schema as S
 from vtdata.atomic import atomic_path
-from vtmodels.leaderboard import MODEL_ORDER, SETTING_ORDER
+from vtmodels.evaluation.leaderboard import MODEL_ORDER, SETTING_ORDER
 from vtmodels.metrics import auroc, roc_points, summarize_folds
 
 FPR_GRID = np.linspace(0.0, 1.0, 101)

@@ -16,7 +16,7 @@ so the leaderboard shows them as rows of their own:
 
   It knows where the object is but not where its mass is: what a model gains over it comes from
   the explorations.
-* ``supports``: the support-reading rule (:mod:`vtmodels.support_rule`): the ``centroid``
+* ``supports``: the support-reading rule (:mod:`vtmodels.evaluation.support_rule`): the ``centroid``
   rule read about a mass estimate that the explorations' outcomes vote for, each support
   registered to the query by its object mask. The floor for a map that reads its
   explorations; at k = 0 it is ``centroid``.
@@ -52,6 +52,7 @@ from vtdata.sim.simulator import Simulator
 from vtdata.sim.visible import taught_oracle, visible_oracle
 from vtdata.splits import Splits
 from vtdata.store import Dataset, affordance_labels
+from vtmodels.evaluation.support_rule import episode_centres
 from vtmodels.results import (
     RESULTS_FORMAT,
     combined_episodes_sha256,
@@ -60,7 +61,6 @@ from vtmodels.results import (
     metrics_from_episodes,
     utc_now,
 )
-from vtmodels.support_rule import episode_centres
 
 REFERENCES = ("chance", "centroid", "supports", "taught-oracle", "visible-oracle", "oracle")
 SIMULATED_ONLY = ("taught-oracle", "visible-oracle", "oracle")

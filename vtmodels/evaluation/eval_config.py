@@ -1,5 +1,6 @@
 """What ``vt eval`` runs (:class:`EvalConfig`: models, settings, folds, k, the budget and its
-overrides) and where it writes each part in a results folder (see :mod:`vtmodels.evaluate`).
+overrides) and where it writes each part in a results folder (see
+:mod:`vtmodels.evaluation.evaluate`).
 """
 
 from __future__ import annotations
