@@ -19,10 +19,10 @@ import time
 import numpy as np
 import torch
 
-from vtdata.episodes import EpisodeDataset, episode_loader
+from vtdata.fewshot.episodes import EpisodeDataset, episode_loader
+from vtdata.fewshot.touch import TouchStats
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset
-from vtdata.touch import TouchStats
 
 
 def synthetic_vtgp(seed: int = 0, scale: float = 1.0) -> Dataset:

@@ -10,8 +10,8 @@
 For each simulated dataset (built in memory from its profile, seed 0), setting and model, it
 trains on fold 0's training part (the 5-fold split of seed 0; fresh supports and flips every
 epoch, batch 32, k = 5, as ``vt train``) and, every ``--eval-every`` steps, scores the fold's
-fixed evaluation episodes (:func:`vtdata.episodes.make_eval_episodes`, k = 5, seed 0; the score
-of an episode is the map at the query's point, as ``vt eval``). One line per evaluation:
+fixed evaluation episodes (:func:`vtdata.fewshot.episodes.make_eval_episodes`, k = 5, seed 0; the
+score of an episode is the map at the query's point, as ``vt eval``). One line per evaluation:
 
     dataset setting model step cpu_s s/step  auroc (mean over affordances)  per affordance
     attention AUROC (AGN: the attention map's AUROC for the supports' exploration-disk pixels)
@@ -58,12 +58,12 @@ import torch
 from supports import ProbedEpisodes  # bench/supports.py, beside this script
 from true_centre import TrueCentre, give_true_centre  # bench/true_centre.py
 
-from vtdata.episodes import EpisodeDataset, episode_loader, make_eval_episodes
+from vtdata.fewshot.episodes import EpisodeDataset, episode_loader, make_eval_episodes
+from vtdata.fewshot.touch import TouchStats
 from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 from vtdata.sim import simulate
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
-from vtdata.touch import TouchStats
 from vtmodels.evaluation import reference
 from vtmodels.evaluation.evaluate import fastest_precision
 from vtmodels.metrics import auroc

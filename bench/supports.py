@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader, make_eval_episodes
+from vtdata.fewshot.episodes import EpisodeDataset, EpisodeList, episode_loader, make_eval_episodes
+from vtdata.fewshot.touch import TouchStats
 from vtdata.splits import load_splits
 from vtdata.store import load_dataset
-from vtdata.touch import TouchStats
 from vtmodels.checkpoint import load_checkpoint
 from vtmodels.evaluation.scoring import eval_episodes
 from vtmodels.metrics import auroc

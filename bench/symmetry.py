@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from vtdata.episodes import make_eval_episodes
+from vtdata.fewshot.episodes import make_eval_episodes
 from vtdata.schema import AFFORDANCES
 from vtdata.sim import simulate
 from vtdata.sim.oracle import success_probability

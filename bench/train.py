@@ -109,10 +109,10 @@ def short_run_auroc(precision: str, epochs: int) -> dict[str, float]:
     """Test AUROC per affordance of a short AGN-T run on sim-vtgp, fold 0, seen."""
     from sklearn.metrics import roc_auc_score
 
-    from vtdata.episodes import EpisodeDataset, episode_loader, make_eval_episodes
+    from vtdata.fewshot.episodes import EpisodeDataset, episode_loader, make_eval_episodes
+    from vtdata.fewshot.touch import TouchStats
     from vtdata.sim import simulate
     from vtdata.splits import make_splits, splits_from_dict
-    from vtdata.touch import TouchStats
     from vtmodels.checkpoint import load_checkpoint
     from vtmodels.prediction.predict import predict_scores
     from vtmodels.training.train import train

@@ -21,7 +21,7 @@ import torch
 from mass_rules import to_image_px  # bench/mass_rules.py, beside this script
 from torch import nn
 
-from vtdata.flips import flip_points, turn_points
+from vtdata.fewshot.flips import flip_points, turn_points
 from vtdata.sim.simulator import Simulator
 from vtmodels.nets.keypoints import KeypointOffsets, offsets_from_points, pixels_to_keypoints
 
@@ -36,7 +36,7 @@ def centre_pixels(ds: Any, rows: np.ndarray) -> np.ndarray:
 
 
 class TrueCentre:
-    """Mixin for an :class:`vtdata.episodes.EpisodeDataset`: its batches also hold
+    """Mixin for an :class:`vtdata.fewshot.episodes.EpisodeDataset`: its batches also hold
     ``query_centre`` (B, 2) float32 px, the query's true centre of mass after the episode's flips
     and quarter turns."""
 

@@ -16,20 +16,20 @@ from torch.utils.data import DataLoader
 
 from tests.test_splits import catalogue_dataset, check_split_rules
 from vtdata import schema as S
-from vtdata.episodes import (
+from vtdata.errors import VtError
+from vtdata.fewshot.episodes import (
     EpisodeDataset,
     EpisodeList,
     EpisodeSampler,
     episode_loader,
     make_eval_episodes,
 )
-from vtdata.errors import VtError
-from vtdata.flips import flip_angles, flip_points
+from vtdata.fewshot.flips import flip_angles, flip_points
+from vtdata.fewshot.touch import MODALITIES, TOUCH_DIM, TouchStats, touch_vectors
 from vtdata.segment import table_masks
 from vtdata.sim import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
-from vtdata.touch import MODALITIES, TOUCH_DIM, TouchStats, touch_vectors
 
 BATCH_KEYS = {
     "query_image": (3, 88, 88),

@@ -18,8 +18,8 @@ from sklearn.metrics import roc_auc_score
 
 from tests.test_leaderboard import DESIGN_COLUMNS
 from tests.test_metrics import build_result
-from vtdata.episodes import EpisodeList
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeList
 from vtdata.schema import AFFORDANCES
 from vtdata.sim import simulate
 from vtdata.splits import load_splits, make_splits, write_splits

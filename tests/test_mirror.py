@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 
 from vtdata import schema as S
-from vtdata.episodes import EpisodeDataset
-from vtdata.flips import flip_points, turn_points
+from vtdata.fewshot.episodes import EpisodeDataset
+from vtdata.fewshot.flips import flip_points, turn_points
+from vtdata.fewshot.touch import TACTILE_FRAME, TouchStats
 from vtdata.protocol import EXPLORER_KEY, explorer_provenance
 from vtdata.sim.profiles import Profile, get_profile
 from vtdata.sim.simulator import N_UNIFORM, Simulator, TrialNoise
 from vtdata.store import Dataset, affordance_labels
-from vtdata.touch import TACTILE_FRAME, TouchStats
 
 N_PER_GROUP = 10
 

@@ -138,9 +138,9 @@ def test_policy_runs_need_runs(tmp_path: Path) -> None:
 
 def _checkpoint(folder: Path, name: str, ds_path: Path) -> None:
     """A tiny untrained checkpoint in the models' format, as vt train writes it."""
+    from vtdata.fewshot.touch import TOUCH_DIM
     from vtdata.splits import make_splits
     from vtdata.store import file_sha256, load_dataset
-    from vtdata.touch import TOUCH_DIM
     from vtmodels.checkpoint import save_checkpoint
     from vtmodels.registry import build_tiny, config_to_dict
 

@@ -16,11 +16,11 @@ import torch
 
 from tests.conftest import make_dataset
 from tests.test_zoo import run_vt
-from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader
+from vtdata.fewshot.episodes import EpisodeDataset, EpisodeList, episode_loader
+from vtdata.fewshot.touch import TouchStats
 from vtdata.segment import object_mask
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import write_dataset
-from vtdata.touch import TouchStats
 from vtmodels.checkpoint import load_checkpoint
 from vtmodels.prediction.overlay import affordance_overlay
 from vtmodels.training.train import train

@@ -11,7 +11,7 @@ from sklearn.metrics import roc_auc_score
 
 from tests.conftest import run_vt
 from vtdata import schema as S
-from vtdata.episodes import EpisodeList
+from vtdata.fewshot.episodes import EpisodeList
 from vtdata.segment import table_masks
 from vtdata.sim.simulate import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict, write_splits

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 import torch
 
-from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader
+from vtdata.fewshot.episodes import EpisodeDataset, EpisodeList, episode_loader
+from vtdata.fewshot.touch import TouchStats
 from vtdata.registration import register
 from vtdata.segment import object_mask
 from vtdata.store import Dataset
-from vtdata.touch import TouchStats
 from vtmodels.evaluation.reference import centroid_scores
 from vtmodels.metrics import auroc
 from vtmodels.prediction.predict import predict_scores

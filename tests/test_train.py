@@ -16,12 +16,12 @@ from safetensors.torch import load_file
 
 from tests.conftest import make_dataset
 from tests.test_models import one_torch_thread
-from vtdata.episodes import EpisodeDataset, episode_loader
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeDataset, episode_loader
+from vtdata.fewshot.touch import TouchStats
 from vtdata.sim import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels, write_dataset
-from vtdata.touch import TouchStats
 from vtmodels.checkpoint import epoch_folders, load_checkpoint
 from vtmodels.nets.agn import AGNConfig
 from vtmodels.prediction.predict import predict_batches, predict_maps

@@ -11,10 +11,10 @@ import torch
 
 from tests.bench_support import load_bench
 from tests.test_models import make_batch
-from vtdata.episodes import EpisodeDataset, make_eval_episodes
+from vtdata.fewshot.episodes import EpisodeDataset, make_eval_episodes
+from vtdata.fewshot.touch import TouchStats
 from vtdata.sim import simulate
 from vtdata.sim.simulator import Simulator, to_object_frame
-from vtdata.touch import TouchStats
 from vtmodels.nets.keypoints import offsets_from_points, pixels_to_keypoints, region_centre
 from vtmodels.registry import build_tiny
 

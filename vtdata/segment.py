@@ -2,7 +2,7 @@
 
 Used by the ``centroid`` reference scorer (:mod:`vtmodels.evaluation.reference`) and by training,
 where the table around the object is a place where no grasp or push succeeds
-(:class:`vtdata.episodes.EpisodeDataset`, ``table_margin``).
+(:class:`vtdata.fewshot.episodes.EpisodeDataset`, ``table_margin``).
 """
 
 from __future__ import annotations

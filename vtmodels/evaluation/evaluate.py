@@ -5,9 +5,9 @@ For every model, setting (``seen``, ``unseen``) and fold of a split file:
 1. train the model on the fold's training part (:func:`vtmodels.training.train.train`, budget
    below);
 2. score the fold's fixed evaluation episodes, the same list for every model
-   (:func:`vtdata.episodes.make_eval_episodes` over the fold's test part, one list per k, saved
-   under ``RESULTS/episodes/`` with its sha256): the score of an episode is the predicted map at
-   the query's point (:func:`vtmodels.prediction.predict.predict_scores`, nearest pixel, forward
+   (:func:`vtdata.fewshot.episodes.make_eval_episodes` over the fold's test part, one list per k,
+   saved under ``RESULTS/episodes/`` with its sha256): the score of an episode is the predicted map
+   at the query's point (:func:`vtmodels.prediction.predict.predict_scores`, nearest pixel, forward
    pass in the training precision), its label the query's success for the queried affordance;
 3. write one results file (:mod:`vtmodels.results`) with the AUROC per (affordance, k).
 
@@ -74,11 +74,11 @@ import numpy as np
 import torch
 
 from vtdata.atomic import write_text_atomic
-from vtdata.episodes import EpisodeList
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeList
+from vtdata.fewshot.touch import touch_vectors
 from vtdata.splits import Splits, load_splits, make_splits, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
-from vtdata.touch import touch_vectors
 from vtmodels.budgets import (
     BUDGETS,
     QUICKSTART_FOLDS,

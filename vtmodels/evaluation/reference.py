@@ -44,8 +44,8 @@ import torch
 
 from vtdata import __version__
 from vtdata import schema as S
-from vtdata.episodes import EpisodeList
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeList
 from vtdata.segment import object_mask
 from vtdata.sim.oracle import success_probability
 from vtdata.sim.simulator import Simulator

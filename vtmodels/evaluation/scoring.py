@@ -16,12 +16,12 @@ import numpy as np
 import torch
 
 from vtdata import __version__
-from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader, make_eval_episodes
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeDataset, EpisodeList, episode_loader, make_eval_episodes
+from vtdata.fewshot.touch import TouchStats
 from vtdata.schema import AFFORDANCES
 from vtdata.splits import Splits, load_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
-from vtdata.touch import TouchStats
 from vtmodels.budgets import (
     CUSTOM_BUDGET,
 )

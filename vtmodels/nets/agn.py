@@ -196,8 +196,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from vtdata.errors import VtError
+from vtdata.fewshot.touch import MODALITIES, TOUCH_DIM
 from vtdata.schema import AFFORDANCES, IMAGE_SIZE
-from vtdata.touch import MODALITIES, TOUCH_DIM
 from vtmodels.nets.blocks import (
     FEATURE_GRID,
     ChannelAttention,

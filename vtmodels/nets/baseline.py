@@ -34,8 +34,8 @@ import torch
 from torch import nn
 
 from vtdata.errors import VtError
+from vtdata.fewshot.touch import MODALITIES, TOUCH_DIM
 from vtdata.schema import AFFORDANCES
-from vtdata.touch import MODALITIES, TOUCH_DIM
 from vtmodels.nets.agn import UPSAMPLE_KERNELS
 from vtmodels.nets.blocks import (
     FEATURE_GRID,

@@ -120,9 +120,9 @@ def pixels_to_keypoints(points_px: torch.Tensor, grid: int, size: int) -> torch.
 def region_centre(table: torch.Tensor, grid: int) -> torch.Tensor:
     """The centroid of each image's pixels that are not plain table, (B, 2) as (x, y) in the
     keypoints' coordinates on a ``grid`` x ``grid`` map: table (B, H, W), 1 on plain table (as
-    ``query_table``, :class:`vtdata.episodes.EpisodeDataset`). Pixel ``c`` of ``W`` lies at cell
-    ``(c + 0.5) grid / W - 0.5``, and cell ``j`` at ``2 j / (grid - 1) - 1``. An image that is all
-    table gives the centre (0, 0)."""
+    ``query_table``, :class:`vtdata.fewshot.episodes.EpisodeDataset`). Pixel ``c`` of ``W`` lies at
+    cell ``(c + 0.5) grid / W - 0.5``, and cell ``j`` at ``2 j / (grid - 1) - 1``. An image that is
+    all table gives the centre (0, 0)."""
     region = 1.0 - table.float()  # (B, H, W)
     h, w = region.shape[-2:]
 

@@ -62,7 +62,8 @@ def pixel_auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
 
 def table_bce(logits: torch.Tensor, batch: Batch) -> torch.Tensor:
     """Mean BCE of the map against failure over the query images' plain-table pixels
-    (``query_table``, :class:`vtdata.episodes.EpisodeDataset` with ``table_margin``), fp32."""
+    (``query_table``, :class:`vtdata.fewshot.episodes.EpisodeDataset` with ``table_margin``),
+    fp32."""
     table = batch["query_table"].float()[:, None]  # (B, 1, H, W)
     return (F.softplus(logits.float()) * table).sum() / table.sum().clamp(min=1.0)
 
@@ -80,7 +81,7 @@ def add_table_term(
 
 
 def table_margin(config: object) -> int | None:
-    """The ``table_margin`` an :class:`~vtdata.episodes.EpisodeDataset` needs for a model of
+    """The ``table_margin`` an :class:`~vtdata.fewshot.episodes.EpisodeDataset` needs for a model of
     ``config``: :data:`TABLE_MARGIN_PX` where its loss has the plain-table term, else None."""
     return TABLE_MARGIN_PX if getattr(config, "table_weight", 0.0) > 0 else None
 

@@ -20,11 +20,11 @@ error per bad field, and example files written from a dataset (``vt explorations
 
 ``image`` paths that are not absolute resolve against the folder of EXP.json. ``ft`` is needed
 by checkpoints of modality ``ft`` and ``ft+tactile``, ``tactile`` by ``tactile`` and
-``ft+tactile`` (the mid frame is the model's 48-d input, :data:`vtdata.touch.TACTILE_FRAME`);
-a reading the checkpoint does not use may be left out. Any other key is an error (a misspelt
-``sucess`` would otherwise be ignored silently). Images of any size and format OpenCV reads are
-resized to 88 x 88 with area interpolation and their points mapped with
-``x' = (x + 0.5) * 88 / W - 0.5`` (as the converters do, :mod:`vtdata.convert.imaging`).
+``ft+tactile`` (the mid frame is the model's 48-d input,
+:data:`vtdata.fewshot.touch.TACTILE_FRAME`); a reading the checkpoint does not use may be left out.
+Any other key is an error (a misspelt ``sucess`` would otherwise be ignored silently). Images of any
+size and format OpenCV reads are resized to 88 x 88 with area interpolation and their points mapped
+with ``x' = (x + 0.5) * 88 / W - 0.5`` (as the converters do, :mod:`vtdata.convert.imaging`).
 """
 
 from __future__ import annotations
@@ -44,9 +44,9 @@ from vtdata.atomic import write_text_atomic
 from vtdata.contact_sheet import config_index
 from vtdata.convert.imaging import resize_area, scale_points
 from vtdata.errors import VtError
+from vtdata.fewshot.touch import TACTILE_FRAME
 from vtdata.jsonfile import read_json
 from vtdata.store import Dataset, affordance_labels
-from vtdata.touch import TACTILE_FRAME
 from vtmodels.prediction import overlay
 
 EXPLORATIONS_FORMAT = 1

@@ -10,8 +10,8 @@ reader are in :mod:`vtmodels.prediction.explorations`.
 **The model's input** is built by the episode loader itself: the query and the explorations
 become a small in-memory :class:`vtdata.store.Dataset` (one configuration, the affordance's
 action, each exploration's outcome the one that counts as success or failure for the
-affordance), and :class:`vtdata.episodes.EpisodeDataset` with the checkpoint's touch statistics
-assembles the one episode (support disks green/red, masks, standardised touch, affordance
+affordance), and :class:`vtdata.fewshot.episodes.EpisodeDataset` with the checkpoint's touch
+statistics assembles the one episode (support disks green/red, masks, standardised touch, affordance
 one-hot) exactly as in training and scoring, without flips.
 """
 
@@ -31,10 +31,10 @@ import torch
 
 from vtdata import schema as S
 from vtdata.atomic import temp_beside
-from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeDataset, EpisodeList, episode_loader
+from vtdata.fewshot.touch import TOUCH_DIM, TouchStats
 from vtdata.store import Dataset
-from vtdata.touch import TOUCH_DIM, TouchStats
 from vtmodels.checkpoint import META_FILE, VtCheckpointError, checkpoint_folder, load_checkpoint
 from vtmodels.prediction import overlay
 from vtmodels.prediction.explorations import (
@@ -111,7 +111,7 @@ def episode_batch(
     stats: TouchStats,
 ) -> Batch:
     """The one episode (query, every exploration as a support, ``affordance``) as a Batch of
-    size 1, assembled by :class:`vtdata.episodes.EpisodeDataset` and :func:`episode_loader`
+    size 1, assembled by :class:`vtdata.fewshot.episodes.EpisodeDataset` and :func:`episode_loader`
     with ``stats`` (the checkpoint's touch statistics) and no flips."""
     ds = episode_dataset(query_image, explorations, affordance)
     k = len(explorations)

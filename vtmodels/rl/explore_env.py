@@ -401,7 +401,7 @@ class ModelAffordanceMap:
     """
 
     def __init__(self, model: Any, meta: dict[str, Any], max_supports: int = 5) -> None:
-        from vtdata.touch import TouchStats
+        from vtdata.fewshot.touch import TouchStats
 
         self.model = model.eval()
         self.meta = meta
@@ -438,7 +438,7 @@ class ModelAffordanceMap:
     ) -> np.ndarray:
         import torch
 
-        from vtdata.episodes import EpisodeDataset, EpisodeList
+        from vtdata.fewshot.episodes import EpisodeDataset, EpisodeList
         from vtdata.store import Dataset
 
         if not self.answers(affordance):

@@ -13,9 +13,10 @@
   every results file that scores it.
 * Deterministic: every random draw is a function of ``seed`` and the epoch number: weights are
   initialised from ``torch.Generator().manual_seed(seed)``, supports and flips from
-  ``(seed, epoch)`` (:meth:`vtdata.episodes.EpisodeDataset.set_epoch`), the episode order from
-  ``(seed, epoch)`` (:class:`vtdata.episodes.EpisodeSampler`); the model has no dropout. The same
-  command on the same machine and thread count gives the same weights, bit for bit.
+  ``(seed, epoch)`` (:meth:`vtdata.fewshot.episodes.EpisodeDataset.set_epoch`), the episode order
+  from ``(seed, epoch)`` (:class:`vtdata.fewshot.episodes.EpisodeSampler`); the model has no
+  dropout. The same command on the same machine and thread count gives the same weights, bit for
+  bit.
 * Checkpoints: after every epoch (and when ``max_steps`` stops a run inside one), a folder
   ``RUN/checkpoints/epoch_NNNN/`` with ``model.safetensors`` + ``checkpoint.json``
   (:mod:`vtmodels.checkpoint`), ``optimizer.safetensors`` (Adam's moments and step counts) and
@@ -50,11 +51,11 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
 from vtdata import __version__
-from vtdata.episodes import EpisodeDataset, episode_loader, make_eval_episodes
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeDataset, episode_loader, make_eval_episodes
+from vtdata.fewshot.touch import TouchStats
 from vtdata.splits import Splits, load_splits, make_splits, splits_from_dict, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
-from vtdata.touch import TouchStats
 from vtmodels.nets.map_loss import table_margin
 from vtmodels.registry import (
     AffordanceModel,

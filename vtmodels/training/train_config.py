@@ -9,9 +9,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from vtdata.errors import VtError
+from vtdata.fewshot.touch import MODALITIES
 from vtdata.schema import AFFORDANCES
 from vtdata.splits import SETTINGS
-from vtdata.touch import MODALITIES
 from vtmodels.training.recipes import DEFAULT_RECIPE, TrainingRecipe, training_recipe
 
 PRECISIONS = ("fp32", "bf16")

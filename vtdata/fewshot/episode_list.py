@@ -1,7 +1,7 @@
 """The fixed evaluation episodes of a fold as a file: :class:`EpisodeList` (DESIGN section 6).
 
 Every model and reference row of a (setting, fold, k) is scored on the same list, saved as JSON
-with its sha256 beside the results; :func:`vtdata.episodes.make_eval_episodes` draws it.
+with its sha256 beside the results; :func:`vtdata.fewshot.episodes.make_eval_episodes` draws it.
 """
 
 from __future__ import annotations

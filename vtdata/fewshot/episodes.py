@@ -11,16 +11,16 @@ Paper section III-A, DESIGN section 6. An *episode* is
   manipulation location as a filled disk of radius :data:`schema.MASK_RADIUS_PX` px, green
   ``(0, 1, 0)`` when the support succeeded for ``a`` and red ``(1, 0, 0)`` when it failed; its
   exploration mask (the sample's own mask, else the same disk) is the attention target, and its
-  touch vector (:mod:`vtdata.touch`) is standardised with statistics of the fold's training
+  touch vector (:mod:`vtdata.fewshot.touch`) is standardised with statistics of the fold's training
   part only.
 
 Training draws fresh supports every epoch from ``(seed, epoch)`` (:meth:`EpisodeDataset.set_epoch`);
 evaluation uses a fixed :class:`EpisodeList` per (fold, setting, k), saved as JSON with its sha256,
 so that every model is scored on the same episodes.
 
-**Flips** (``augment=True``; paper III-A "horizontal and vertical flips"; :mod:`vtdata.flips`)
-are symmetries of the whole episode, drawn once per episode and applied to the query and every
-support alike. Pixel centres sit at integer coordinates (the convention of
+**Flips** (``augment=True``; paper III-A "horizontal and vertical flips";
+:mod:`vtdata.fewshot.flips`) are symmetries of the whole episode, drawn once per episode and applied
+to the query and every support alike. Pixel centres sit at integer coordinates (the convention of
 :func:`vtdata.store.disk_masks`), so for an image of ``H`` rows and ``W`` columns
 
 * horizontal flip (columns reversed): ``x -> W - 1 - x``, ``angle -> pi - angle``;
@@ -49,7 +49,7 @@ mirrored, L becoming J, its pose mirrored and the mirrored action tried:
 coupling is not mirror-symmetric, and a mirror across the closing axis's normal swaps the two
 fingers, of which the dataset records one. Episodes whose touch vector holds tactile readings
 (modalities ``tactile`` and ``ft+tactile``) are therefore never flipped. With ``turns=True``
-push episodes, tactile ones included, are also turned (:func:`vtdata.flips.turn_episodes`).
+push episodes, tactile ones included, are also turned (:func:`vtdata.fewshot.flips.turn_episodes`).
 
 The :class:`EpisodeDataset` holds the part's images (float32 ``[n, 3, H, W]`` in ``[0, 1]``),
 disks, masks, labels and standardised touch in memory, computed once; an episode is a few array
@@ -69,9 +69,9 @@ from torch.utils.data import DataLoader, Sampler, default_collate
 from torch.utils.data import Dataset as TorchDataset
 
 from vtdata import schema as S
-from vtdata.episode_list import EpisodeList
 from vtdata.errors import VtError
-from vtdata.flips import (
+from vtdata.fewshot.episode_list import EpisodeList
+from vtdata.fewshot.flips import (
     MIRRORED_AFFORDANCE,
     flip_angles,
     flip_points,
@@ -80,10 +80,10 @@ from vtdata.flips import (
     single_flips_keep_axis,
     turn_episodes,
 )
+from vtdata.fewshot.touch import TOUCH_DIM, TouchStats, as_index, check_modality, touch_vectors
 from vtdata.protocol import closing_axis
 from vtdata.segment import object_mask, tables_around
 from vtdata.store import Dataset, affordance_labels, disk_masks, exploration_masks
-from vtdata.touch import TOUCH_DIM, TouchStats, as_index, check_modality, touch_vectors
 
 log = logging.getLogger(__name__)
 
@@ -181,7 +181,7 @@ def make_eval_episodes(
 
 class EpisodeDataset(TorchDataset[dict[str, torch.Tensor]]):
     """Episodes over the samples at ``index`` (one part of a fold), as tensors (see the Batch
-    layout in the module docstring of :mod:`vtdata.episodes` and the project's contract).
+    layout in the module docstring of :mod:`vtdata.fewshot.episodes` and the project's contract).
 
     ``episodes=None`` (training): one episode per (query sample, applicable affordance) in
     ``index``; supports and flips are drawn from ``(seed, epoch)``, redrawn by :meth:`set_epoch`.

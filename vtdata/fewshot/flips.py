@@ -1,6 +1,6 @@
 """The flips of an episode: horizontal and vertical mirrors of the whole scene (paper III-A),
 applied to points, angles, the wrist F/T and the rotational affordances alike, and the quarter
-turns of push episodes. The rules and why they hold are in :mod:`vtdata.episodes`;
+turns of push episodes. The rules and why they hold are in :mod:`vtdata.fewshot.episodes`;
 ``tests/test_mirror.py`` checks them on mirrored and turned scenes.
 """
 
