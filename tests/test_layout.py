@@ -1,4 +1,5 @@
-"""The layout of the source tree: rooms by system, imports one way, no cycle, no long file.
+"""The layout of the source tree: rooms by system, imports one way, no cycle, no crowded folder,
+no long file.
 
 The import graph is read from the source with :mod:`ast` (every ``import`` and ``from ...
 import``, at module level, inside functions and under ``TYPE_CHECKING``), so that a lazy import
@@ -17,6 +18,14 @@ RL = "vtmodels.rl"
 RL_MODULES = ("location", "explore_env", "transitions", "dqn", "policy_eval")
 MAX_LINES = 650
 LINE_CHECKED = ("vtdata", "vtmodels", "cli", "tests", "bench")
+MAX_MODULES = 15
+ROOM_CHECKED = ("vtdata", "vtmodels")
+# The rooms of vtmodels from the bottom up; a module imports only from its own layer and those
+# below. "" is the top of vtmodels (registry, catalogue, budgets, checkpoints, results files,
+# metrics): the networks sit below it, every other room above it, the zoo above evaluation.
+MODEL_LAYERS = ("nets", "", "training", "prediction", "evaluation", "zoo", "rl")
+# The rooms of vtdata stand on the dataset format at its top and import none of each other.
+DATA_ROOMS = ("sim", "convert", "fewshot")
 
 
 def module_files(root: Path = ROOT) -> dict[str, Path]:
@@ -152,6 +161,100 @@ def test_imports_run_downward_from_the_cli_to_the_data() -> None:
         for t in targets
         if (m.startswith("vtdata") and not t.startswith("vtdata"))
         or (not m.startswith("vtcli") and t.startswith("vtcli"))
+    )
+    assert not wrong, "; ".join(wrong)
+
+
+def model_layer(module: str) -> int | None:
+    """The index in :data:`MODEL_LAYERS` of a module of vtmodels, None for any other module."""
+    parts = module.split(".")
+    if parts[0] != "vtmodels":
+        return None
+    room = parts[1] if len(parts) > 1 and parts[1] in MODEL_LAYERS else ""
+    return MODEL_LAYERS.index(room)
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Every edge of ``graph`` from a layer of vtmodels to a higher one."""
+    wrong = []
+    for m, targets in graph.items():
+        for t in targets:
+            low, high = model_layer(m), model_layer(t)
+            if low is not None and high is not None and high > low:
+                wrong.append(f"{m} ({MODEL_LAYERS[low] or 'top'}) imports {t}")
+    return sorted(wrong)
+
+
+def data_room(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if parts[0] == "vtdata" and len(parts) > 1 and parts[1] in DATA_ROOMS else None
+
+
+def crowded_folders(root: Path = ROOT) -> list[str]:
+    """Package folders under :data:`ROOM_CHECKED` with more than :data:`MAX_MODULES` modules
+    (``.py`` files directly in the folder, ``__init__.py`` not counted)."""
+    crowded = []
+    for top in ROOM_CHECKED:
+        for init in sorted((root / top).rglob("__init__.py")):
+            n = sum(1 for path in init.parent.glob("*.py") if path.name != "__init__.py")
+            if n > MAX_MODULES:
+                crowded.append(f"{init.parent.relative_to(root)} ({n} modules)")
+    return crowded
+
+
+def test_upward_imports_finds_an_import_up_the_layers() -> None:
+    graph = {
+        "vtmodels.nets.agn": {"vtmodels.nets.blocks"},
+        "vtmodels.registry": {"vtmodels.nets.agn"},
+        "vtmodels.training.train": {"vtmodels.registry", "vtmodels.evaluation.results"},
+        "vtmodels.rl.zoo": {"vtmodels.zoo", "vtdata.store"},
+    }
+    assert upward_imports(graph) == [
+        "vtmodels.training.train (training) imports vtmodels.evaluation.results"
+    ]
+    assert upward_imports({"vtmodels.nets.agn": {"vtmodels.registry"}}) == [
+        "vtmodels.nets.agn (nets) imports vtmodels.registry"
+    ]
+
+
+def test_crowded_folders_counts_the_modules_of_each_package(tmp_path: Path) -> None:
+    for top in ROOM_CHECKED:
+        (tmp_path / top / "room").mkdir(parents=True)
+        (tmp_path / top / "__init__.py").write_text("", encoding="utf-8")
+        (tmp_path / top / "room" / "__init__.py").write_text("", encoding="utf-8")
+    for i in range(MAX_MODULES):
+        (tmp_path / "vtmodels" / f"m{i}.py").write_text("", encoding="utf-8")
+        (tmp_path / "vtdata" / "room" / f"m{i}.py").write_text("", encoding="utf-8")
+    assert crowded_folders(tmp_path) == []
+    (tmp_path / "vtdata" / "room" / "one_more.py").write_text("", encoding="utf-8")
+    assert crowded_folders(tmp_path) == [f"vtdata/room ({MAX_MODULES + 1} modules)"]
+
+
+def test_no_package_folder_over_the_module_limit() -> None:
+    crowded = crowded_folders()
+    assert not crowded, f"over {MAX_MODULES} modules, wants rooms: " + ", ".join(crowded)
+
+
+def test_the_rooms_of_vtmodels_import_downward() -> None:
+    """nets < the top of vtmodels < training < prediction < evaluation < zoo < rl."""
+    graph = import_graph()
+    missing = sorted(
+        f"vtmodels.{room}" for room in MODEL_LAYERS if room and f"vtmodels.{room}" not in graph
+    )
+    assert not missing, "missing rooms: " + ", ".join(missing)
+    wrong = upward_imports(graph)
+    assert not wrong, "; ".join(wrong)
+
+
+def test_the_rooms_of_vtdata_import_none_of_each_other() -> None:
+    graph = import_graph()
+    missing = sorted(f"vtdata.{room}" for room in DATA_ROOMS if f"vtdata.{room}" not in graph)
+    assert not missing, "missing rooms: " + ", ".join(missing)
+    wrong = sorted(
+        f"{m} imports {t}"
+        for m, targets in graph.items()
+        for t in targets
+        if data_room(m) and data_room(t) and data_room(m) != data_room(t)
     )
     assert not wrong, "; ".join(wrong)
 
