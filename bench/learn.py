@@ -10,8 +10,8 @@
 For each simulated dataset (built in memory from its profile, seed 0), setting and model, it
 trains on fold 0's training part (the 5-fold split of seed 0; fresh supports and flips every
 epoch, batch 32, k = 5, as ``vt train``) and, every ``--eval-every`` steps, scores the fold's
-fixed evaluation episodes (:func:`vtdata.episodes.make_eval_episodes`, k = 5, seed 0; the score
-of an episode is the map at the query's point, as ``vt eval``). One line per evaluation:
+fixed evaluation episodes (:func:`vtdata.fewshot.episodes.make_eval_episodes`, k = 5, seed 0; the
+score of an episode is the map at the query's point, as ``vt eval``). One line per evaluation:
 
     dataset setting model step cpu_s s/step  auroc (mean over affordances)  per affordance
     attention AUROC (AGN: the attention map's AUROC for the supports' exploration-disk pixels)
@@ -20,12 +20,12 @@ of an episode is the map at the query's point, as ``vt eval``). One line per eva
 excluded), so the figure does not depend on what else runs on a shared machine; ``s/step`` is
 that time per step over the last interval (it shows a slow start, if any). ``--recipe``,
 ``--lr``, ``--warmup`` and ``--set`` (model config fields, e.g. ``--set norm=none``) choose
-what is measured; every figure for a recipe choice in :data:`vtmodels.recipes.RECIPES` comes from
-this script. After each dataset and setting the reference scorers of :mod:`vtmodels.reference`
-(chance, centroid, oracle) are printed on the same episodes, and the curves are drawn into
-``--png`` (one panel per dataset and setting, mean AUROC over the model's affordances against
-CPU-seconds, the baseline's being grasp alone; the references' mean over every affordance as
-dashed lines).
+what is measured; every figure for a recipe choice in :data:`vtmodels.training.recipes.RECIPES`
+comes from this script. After each dataset and setting the reference scorers of
+:mod:`vtmodels.evaluation.reference` (chance, centroid, oracle) are printed on the same episodes,
+and the curves are drawn into ``--png`` (one panel per dataset and setting, mean AUROC over the
+model's affordances against CPU-seconds, the baseline's being grasp alone; the references' mean over
+every affordance as dashed lines).
 
 ``--within`` trains and tests on the *same* configurations instead of a fold: a random fifth of
 each configuration's samples (``numpy.random.default_rng(--within-seed)``, configurations in
@@ -58,20 +58,20 @@ import torch
 from supports import ProbedEpisodes  # bench/supports.py, beside this script
 from true_centre import TrueCentre, give_true_centre  # bench/true_centre.py
 
-from vtdata.episodes import EpisodeDataset, episode_loader, make_eval_episodes
+from vtdata.fewshot.episodes import EpisodeDataset, episode_loader, make_eval_episodes
+from vtdata.fewshot.touch import TouchStats
 from vtdata.schema import AFFORDANCES, IMAGE_SIZE
 from vtdata.sim import simulate
 from vtdata.splits import make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels
-from vtdata.touch import TouchStats
-from vtmodels import reference
-from vtmodels.evaluate import fastest_precision
-from vtmodels.map_loss import pixel_auroc, table_margin
+from vtmodels.evaluation import reference
+from vtmodels.evaluation.evaluate import fastest_precision
 from vtmodels.metrics import auroc
-from vtmodels.predict import predict_scores
-from vtmodels.train import make_optimizer, resolve_model
-from vtmodels.train_config import TrainConfig
-from vtmodels.train_loop import autocast, is_channels_last, to_device, train_one_epoch
+from vtmodels.nets.map_loss import pixel_auroc, table_margin
+from vtmodels.prediction.predict import predict_scores
+from vtmodels.training.train import make_optimizer, resolve_model
+from vtmodels.training.train_config import TrainConfig
+from vtmodels.training.train_loop import autocast, is_channels_last, to_device, train_one_epoch
 
 K = 5
 PROBES = ("inverted", "no supports")  # --probe-supports: bench/supports.py's modes
@@ -294,8 +294,8 @@ def format_point(p: dict[str, Any]) -> str:
 def reference_rows(
     ds: Dataset, profile: str, setting: str, args: argparse.Namespace
 ) -> list[dict[str, Any]]:
-    """The reference scorers' (:mod:`vtmodels.reference`) test AUROC per affordance on the same
-    episodes as the models."""
+    """The reference scorers' (:mod:`vtmodels.evaluation.reference`) test AUROC per affordance on
+    the same episodes as the models."""
     train_index, test_index = parts(ds, setting, args)
     episodes = make_eval_episodes(ds, test_index, k=K, seed=0).episodes
     queries = np.array([e["query"] for e in episodes])

@@ -18,20 +18,20 @@ from sklearn.metrics import roc_auc_score
 
 from tests.test_leaderboard import DESIGN_COLUMNS
 from tests.test_metrics import build_result
-from vtdata.episodes import EpisodeList
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeList
 from vtdata.schema import AFFORDANCES
 from vtdata.sim import simulate
 from vtdata.splits import load_splits, make_splits, write_splits
 from vtdata.store import file_sha256, load_dataset, write_dataset
 from vtmodels.budgets import BUDGETS
-from vtmodels.eval_config import EvalConfig, episode_seed, run_dir_for
-from vtmodels.eval_jobs import emit_jobs
-from vtmodels.evaluate import FoldTask, _train_config, evaluate, finished
+from vtmodels.evaluation.eval_config import EvalConfig, episode_seed, run_dir_for
+from vtmodels.evaluation.eval_jobs import emit_jobs
+from vtmodels.evaluation.evaluate import FoldTask, _train_config, evaluate, finished
+from vtmodels.evaluation.scoring import score_run
 from vtmodels.results import VtResultsError, load_result, result_file_name, write_result
-from vtmodels.scoring import score_run
-from vtmodels.train import train
-from vtmodels.train_config import TrainConfig
+from vtmodels.training.train import train
+from vtmodels.training.train_config import TrainConfig
 
 K = 3  # supports per episode: small, so the tests run fast
 FAST = {"budget": "custom", "epochs": 1, "max_steps_per_epoch": 2, "batch_size": 4, "ks": (K,)}
@@ -334,7 +334,7 @@ def test_emit_jobs_commands_reproduce_evaluate(
         cfg.resolved(),
     )  # fmt: skip
     ds = load_dataset(data_file)
-    evaluate_one = __import__("vtmodels.evaluate", fromlist=["run_task"]).run_task
+    evaluate_one = __import__("vtmodels.evaluation.evaluate", fromlist=["run_task"]).run_task
     direct.mkdir()
     evaluate_one(task, ds, load_splits(jobs / "splits.json", ds))
     name = result_file_name("agn-t", "unseen", 0)

@@ -96,7 +96,7 @@ def test_argmax_attempt_scores_the_map_peak() -> None:
 
 
 def test_leaderboard_rows_have_the_leaderboard_columns_and_table_iv() -> None:
-    from vtmodels.leaderboard import COLUMNS
+    from vtmodels.evaluation.leaderboard import COLUMNS
 
     results = {
         "config": {"seed": 0},
@@ -138,9 +138,9 @@ def test_policy_runs_need_runs(tmp_path: Path) -> None:
 
 def _checkpoint(folder: Path, name: str, ds_path: Path) -> None:
     """A tiny untrained checkpoint in the models' format, as vt train writes it."""
+    from vtdata.fewshot.touch import TOUCH_DIM
     from vtdata.splits import make_splits
     from vtdata.store import file_sha256, load_dataset
-    from vtdata.touch import TOUCH_DIM
     from vtmodels.checkpoint import save_checkpoint
     from vtmodels.registry import build_tiny, config_to_dict
 

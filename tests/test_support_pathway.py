@@ -17,14 +17,14 @@ import numpy as np
 import pytest
 import torch
 
-from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader
+from vtdata.fewshot.episodes import EpisodeDataset, EpisodeList, episode_loader
+from vtdata.fewshot.touch import TouchStats
 from vtdata.registration import register
 from vtdata.segment import object_mask
 from vtdata.store import Dataset
-from vtdata.touch import TouchStats
+from vtmodels.evaluation.reference import centroid_scores
 from vtmodels.metrics import auroc
-from vtmodels.predict import predict_scores
-from vtmodels.reference import centroid_scores
+from vtmodels.prediction.predict import predict_scores
 from vtmodels.registry import build_tiny
 
 CELL = 8.0

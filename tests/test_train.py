@@ -16,20 +16,20 @@ from safetensors.torch import load_file
 
 from tests.conftest import make_dataset
 from tests.test_models import one_torch_thread
-from vtdata.episodes import EpisodeDataset, episode_loader
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeDataset, episode_loader
+from vtdata.fewshot.touch import TouchStats
 from vtdata.sim import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels, write_dataset
-from vtdata.touch import TouchStats
-from vtmodels.agn import AGNConfig
 from vtmodels.checkpoint import epoch_folders, load_checkpoint
-from vtmodels.predict import predict_batches, predict_maps
-from vtmodels.recipes import RECIPES
+from vtmodels.nets.agn import AGNConfig
+from vtmodels.prediction.predict import predict_batches, predict_maps
 from vtmodels.registry import MODELS
-from vtmodels.train import resolve_model, train, train_from_files
-from vtmodels.train_config import TrainConfig
-from vtmodels.train_loop import evaluate_loss, train_one_epoch
+from vtmodels.training.recipes import RECIPES
+from vtmodels.training.train import resolve_model, train, train_from_files
+from vtmodels.training.train_config import TrainConfig
+from vtmodels.training.train_loop import evaluate_loss, train_one_epoch
 
 pytestmark = pytest.mark.usefixtures(one_torch_thread.__name__)
 ONE_THREAD = {**os.environ, "OMP_NUM_THREADS": "1"}  # for the vt processes the tests start

@@ -1,4 +1,5 @@
-"""Named training budgets of ``vt eval`` and ``vt quickstart`` (see :mod:`vtmodels.evaluate`).
+"""Named training budgets of ``vt eval`` and ``vt quickstart``
+(see :mod:`vtmodels.evaluation.evaluate`).
 
 Plain data without torch, so that ``vt eval --help`` and ``vt quickstart --help`` can list the
 budgets without importing the training code.
@@ -13,7 +14,8 @@ from dataclasses import dataclass
 class Budget:
     """A named training budget: ``epochs`` over the fold's training episodes, at most
     ``max_steps_per_epoch`` optimiser steps (batch 32) per epoch and ``max_steps`` in all (None:
-    no cap), trained with ``recipe`` (:data:`vtmodels.recipes.RECIPES`: ``fast`` or ``paper``)."""
+    no cap), trained with ``recipe`` (:data:`vtmodels.training.recipes.RECIPES`: ``fast`` or
+    ``paper``)."""
 
     name: str
     epochs: int

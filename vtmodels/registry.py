@@ -13,13 +13,13 @@ from typing import Any
 import torch
 
 from vtdata.errors import VtError
-from vtmodels.agn import AGN, AGNConfig
-from vtmodels.baseline import Baseline, BaselineConfig
+from vtmodels.nets.agn import AGN, AGNConfig
+from vtmodels.nets.baseline import Baseline, BaselineConfig
 
 ModelConfig = AGNConfig | BaselineConfig
 AffordanceModel = AGN | Baseline  # both: .config, .affordances, forward(batch), loss(batch)
 
-# The registered support pathway of the default AGNs (vtmodels.mass_belief): push maps drawn
+# The registered support pathway of the default AGNs (vtmodels.nets.mass_belief): push maps drawn
 # from the moment arms about the mass estimate alone, the grasp's rule about its closing axis.
 REGISTERED: dict[str, Any] = dict(
     support_pathway="registered", push_head="geometry", push_inputs="mass", grasp_rule="axis"

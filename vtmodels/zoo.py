@@ -12,13 +12,13 @@ One source of truth for each part:
   without a registry entry is never listed; :func:`unlisted_models` names registered models that
   lack a recipe (a test keeps it empty);
 * **descriptions** of the affordance models are :data:`vtmodels.registry.DESCRIPTIONS`;
-* **training recipes** of the affordance models are :data:`vtmodels.recipes.RECIPES`: each entry
-  names the one ``vt train`` uses by default (``training_recipe``) and says in its ``train``
+* **training recipes** of the affordance models are :data:`vtmodels.training.recipes.RECIPES`: each
+  entry names the one ``vt train`` uses by default (``training_recipe``) and says in its ``train``
   line what it is and how to get the paper's;
-* **the paper's figures** are :func:`vtmodels.leaderboard.reported_rows` (AUROC, Tables I-III),
-  matched on the recipe's name;
+* **the paper's figures** are :func:`vtmodels.evaluation.leaderboard.reported_rows` (AUROC, Tables
+  I-III), matched on the recipe's name;
 * **local results** are the results files written by :mod:`vtmodels.results` under a folder,
-  folded over folds by :func:`vtmodels.leaderboard.rows_from_results`; the best run per
+  folded over folds by :func:`vtmodels.evaluation.leaderboard.rows_from_results`; the best run per
   (dataset, setting, affordance, k, metric) is the one with the highest mean.
 
 The paper is Liang, Fang, Acar, Toh, Sun, Xu and Wu, "Visuo-Tactile Manipulation Planning Using
@@ -37,11 +37,11 @@ from typing import Any
 import pandas as pd
 
 from vtdata.errors import VtError
-from vtmodels import leaderboard
 from vtmodels.catalogue import DESCRIPTIONS
-from vtmodels.recipes import DEFAULT_RECIPE, RECIPES
+from vtmodels.evaluation import leaderboard
 from vtmodels.registry import MODELS, config_to_dict
 from vtmodels.results import find_results, load_result
+from vtmodels.training.recipes import DEFAULT_RECIPE, RECIPES
 
 PAPER = (
     'Liang, Fang, Acar, Toh, Sun, Xu, Wu: "Visuo-Tactile Manipulation Planning Using '
@@ -96,7 +96,7 @@ NOTES: dict[str, RecipeNotes] = {
     "baseline": RecipeNotes(
         "baseline",
         "IV-A, IV-B (Tables I-II)",
-        VERES_2020 + ", as reconstructed in vtmodels.baseline",
+        VERES_2020 + ", as reconstructed in vtmodels.nets.baseline",
         _TRAIN_AGN.format(name="baseline") + " --affordance grasp",
     ),
     "agn": RecipeNotes(
@@ -162,7 +162,7 @@ NOTES: dict[str, RecipeNotes] = {
     "baseline-spatial": RecipeNotes(
         "",
         "III-A (11x11 query map and up-sampling block, ablation)",
-        VERES_2020 + ", as reconstructed in vtmodels.baseline",
+        VERES_2020 + ", as reconstructed in vtmodels.nets.baseline",
         _TRAIN_AGN.format(name="baseline-spatial") + " --affordance grasp",
     ),
     "agn-spatial": RecipeNotes(
@@ -180,7 +180,7 @@ NOTES: dict[str, RecipeNotes] = {
     "baseline-tiled": RecipeNotes(
         "",
         "III-A (literal query pathway, ablation)",
-        VERES_2020 + ", as reconstructed in vtmodels.baseline",
+        VERES_2020 + ", as reconstructed in vtmodels.nets.baseline",
         _TRAIN_AGN.format(name="baseline-tiled") + " --affordance grasp",
     ),
     "agn-tiled": RecipeNotes(
@@ -210,7 +210,8 @@ class Recipe:
     reference: str
     train: str
     config: dict[str, Any]
-    training_recipe: str = ""  # vtmodels.recipes.RECIPES name vt train uses ("" for other kinds)
+    # The vtmodels.training.recipes.RECIPES name vt train uses ("" for other kinds).
+    training_recipe: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {

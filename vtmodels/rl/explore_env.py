@@ -396,12 +396,13 @@ class ModelAffordanceMap:
     image given the explorations so far (the last ``max_supports`` of them as supports).
 
     The explorations become a small dataset of the query's configuration, so the supports are
-    drawn, masked and standardised exactly as in training (:class:`vtdata.episodes.EpisodeDataset`
+    drawn, masked and standardised exactly as in training
+    (:class:`vtdata.fewshot.episodes.EpisodeDataset`
     with the checkpoint's touch statistics and modality).
     """
 
     def __init__(self, model: Any, meta: dict[str, Any], max_supports: int = 5) -> None:
-        from vtdata.touch import TouchStats
+        from vtdata.fewshot.touch import TouchStats
 
         self.model = model.eval()
         self.meta = meta
@@ -438,7 +439,7 @@ class ModelAffordanceMap:
     ) -> np.ndarray:
         import torch
 
-        from vtdata.episodes import EpisodeDataset, EpisodeList
+        from vtdata.fewshot.episodes import EpisodeDataset, EpisodeList
         from vtdata.store import Dataset
 
         if not self.answers(affordance):

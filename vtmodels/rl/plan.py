@@ -5,7 +5,8 @@ One command from a simulated dataset to the six frameworks' success rates:
 1. **Affordance models.** ``baseline``, ``agn`` and ``agn-t`` of one (setting, fold): taken from
    ``affordance_runs`` (a ``vt eval`` results folder, whose ``runs/MODEL/SETTING/foldF`` are
    used, or a folder holding ``baseline/``, ``agn/``, ``agn-t/``), or else trained here by
-   :func:`vtmodels.evaluate.evaluate` for that one fold with the budget's training budget (so
+   :func:`vtmodels.evaluation.evaluate.evaluate` for that one fold with the budget's training
+   budget (so
    they are also scored, and their AUROC is in ``OUT/affordance/leaderboard.csv``).
 2. **Transitions.** For each RL state (``t``, ``agn``, ``agn-t``) the random behaviour policy
    is rolled in the simulator (:func:`vtmodels.rl.rollouts.log_transitions`) on the same poses
@@ -91,8 +92,8 @@ def train_affordance_models(
 ) -> tuple[dict[str, Path], Path]:
     """Step 1 when no runs are given: ``vt eval`` of the three models on the one fold, with the
     budget's training budget, into ``out``. Returns the runs and the split file."""
-    from vtmodels.eval_config import EvalConfig
-    from vtmodels.evaluate import SPLITS_FILE, evaluate
+    from vtmodels.evaluation.eval_config import EvalConfig
+    from vtmodels.evaluation.evaluate import SPLITS_FILE, evaluate
 
     ecfg = EvalConfig(
         models=NON_RL,
@@ -163,7 +164,7 @@ def run_plan(
 ) -> dict[str, Any]:
     """``vt plan`` (see the module docstring); returns the policy results document, whose
     ``run.plan`` records the budget, the runs used and the seconds of every step."""
-    from vtmodels.evaluate import SPLITS_FILE
+    from vtmodels.evaluation.evaluate import SPLITS_FILE
     from vtmodels.rl.policy_eval import PolicyEvalConfig, PolicyRuns, eval_policy
 
     t0 = time.perf_counter()

@@ -1,6 +1,6 @@
 """The attention-guided affordance network (AGN), paper section III-A, read top to bottom.
 
-Inputs are one episode batch (layout fixed by :mod:`vtdata.episodes`): a query image and the
+Inputs are one episode batch (layout fixed by :mod:`vtdata.fewshot.episodes`): a query image and the
 queried affordance type, and ``K`` previous explorations (supports), each an image with its
 manipulation location drawn as a green (success) or red (failure) disk, its exploration mask and
 its touch vector. Output: an affordance map ``M``, the probability of success at every pixel.
@@ -90,8 +90,9 @@ entry in :mod:`vtmodels.registry`):
   MSE is over the paper's ``N`` pixels of the 88 x 88 exploration mask, unchanged.
 * **Normalisation, and why the attention map needs it.** The paper names no normalisation layer;
   ``norm="none"`` is that reading, ``norm="batch"`` puts a BatchNorm2d after every convolution
-  but the map's last 1x1 (:func:`vtmodels.blocks.normalisation`), and the ``fast`` training recipe
-  (:data:`vtmodels.recipes.RECIPES`) sets it. Without it the attention map collapses within the
+  but the map's last 1x1 (:func:`vtmodels.nets.blocks.normalisation`), and the ``fast``
+  training recipe (:data:`vtmodels.training.recipes.RECIPES`) sets it. Without it the attention
+  map collapses within the
   first hundred steps to the all-zero map (test attention MSE at ``k * 81 / 7744``, 0.0508 for
   k = 5) and stays there: at initialisation the sigmoid is well above the masks' 1 % disk area
   everywhere, so the first MSE steps push every logit down together; once saturated the MSE's
@@ -127,7 +128,7 @@ entry in :mod:`vtmodels.registry`):
   as anywhere (about 0.8 for a trained baseline on sim-vtgp, its maximum in an image corner), and
   the map's maximum, the place a planner would act, is off the object. With ``table_weight`` w
   the loss gains ``w * mean_j BCE(M_j, 0)`` over the query image's plain-table pixels ``j``:
-  those farther than :data:`vtmodels.map_loss.TABLE_MARGIN_PX` from the object, which is
+  those farther than :data:`vtmodels.nets.map_loss.TABLE_MARGIN_PX` from the object, which is
   segmented from the table by colour as for the ``centroid`` reference
   (:func:`vtdata.segment.table_masks`; the margin keeps the pixels just outside a face, where a
   push's fingertip touches, out of the term). An empty table affords neither a grasp nor a
@@ -161,30 +162,31 @@ entry in :mod:`vtmodels.registry`):
   face the pixel is on. ``keypoints = n`` gives the query map each cell's offsets from ``n``
   learned image points, ``keypoint_lines = m`` the dense head ``m`` signed distances to lines
   through them, and ``keypoint_anchor`` pulls the first point to the object's centre in
-  training (:mod:`vtmodels.keypoints`, where they are measured; ``agn-t-keypoints``).
+  training (:mod:`vtmodels.nets.keypoints`, where they are measured; ``agn-t-keypoints``).
 * **Every decided map** (``label_all_maps``; off, eq. 1 exactly, unless a recipe sets it, as
   the CPU recipes do). Eq. 1 reads the queried map at the query's point, yet one push's outcome
   labels all three push maps there (a push that turned cw failed to translate and to turn ccw).
   With one map per affordance the BCE is then the mean over every map the outcome decides
-  (:func:`vtmodels.map_loss.decided_bce`; measured in :mod:`vtmodels.recipes`).
+  (:func:`vtmodels.nets.map_loss.decided_bce`; measured in :mod:`vtmodels.training.recipes`).
 * **The explorations reach the map** (``support_pathway``; ``"registered"`` in the ``agn`` and
   ``agn-t`` entries, ``"peb"`` the paper's literal PEB alone, entries ``agn-peb`` and
   ``agn-t-peb``). The PEB's two group means, tiled, leave the map unmoved by its supports on
   our data: a support is another pose of the object, and what it says is about the hidden mass,
-  not about the pixel it touched. The registered pathway (:mod:`vtmodels.mass_belief`) keeps the
+  not about the pixel it touched. The registered pathway (:mod:`vtmodels.nets.mass_belief`)
+  keeps the
   PEB and adds: each support registered to the query by its object mask, its line carried into
   the query's frame, its outcome and touch turned into evidence over where the mass lies, a
   belief over the query's object cells and its mean ``m``, the head handed each pixel's moment
   arm about ``m`` (and about the centroid) along its face normal, and the ``centroid`` rule
   about ``m`` added to the push maps with a learned weight. With k = 0 the belief is uniform
   and ``m`` is the centroid. Trained with k drawn per episode from 0 to 5
-  (:attr:`vtmodels.train_config.TrainConfig.k_min`), one model serves every k. Each support
+  (:attr:`vtmodels.training.train_config.TrainConfig.k_min`), one model serves every k. Each support
   also predicts the others' outcomes from their moment arms about its own mass estimate
   (``consistency_weight``), a training signal taken from the explorations alone.
 * **Initialisation.** Not given; He (Kaiming) uniform weights for ReLU and zero biases, drawn
-  from an explicit ``torch.Generator`` (:func:`vtmodels.blocks.init_parameters`).
+  from an explicit ``torch.Generator`` (:func:`vtmodels.nets.blocks.init_parameters`).
 * **The query's point** is the nearest pixel, ``(round(y), round(x))`` clamped into the image,
-  the same rule :mod:`vtmodels.predict` uses to score an episode.
+  the same rule :mod:`vtmodels.prediction.predict` uses to score an episode.
 """
 
 from __future__ import annotations
@@ -196,9 +198,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from vtdata.errors import VtError
+from vtdata.fewshot.touch import MODALITIES, TOUCH_DIM
 from vtdata.schema import AFFORDANCES, IMAGE_SIZE
-from vtdata.touch import MODALITIES, TOUCH_DIM
-from vtmodels.blocks import (
+from vtmodels.nets.blocks import (
     FEATURE_GRID,
     ChannelAttention,
     ContextBlock,
@@ -214,14 +216,14 @@ from vtmodels.blocks import (
     reduce_channels_by_interpolation,
     tile,
 )
-from vtmodels.keypoints import KeypointLines, KeypointOffsets, check_keypoints, region_centre
-from vtmodels.map_loss import Batch, add_table_term, decided_bce, pixel_auroc, point_bce
-from vtmodels.mass_belief import GRASP_RULES, N_GEOMETRY, MassBelief
+from vtmodels.nets.keypoints import KeypointLines, KeypointOffsets, check_keypoints, region_centre
+from vtmodels.nets.map_loss import Batch, add_table_term, decided_bce, pixel_auroc, point_bce
+from vtmodels.nets.mass_belief import GRASP_RULES, N_GEOMETRY, MassBelief
 
 CHANNEL_REDUCTIONS = ("conv1x1", "interpolate")
 SUPPORT_PATHWAYS = ("peb", "registered")
 PUSH_HEADS = ("image", "geometry")
-# push_head "geometry": the channels of vtmodels.mass_belief.geometry_channels it reads
+# push_head "geometry": the channels of vtmodels.nets.mass_belief.geometry_channels it reads
 PUSH_INPUTS = {
     "all": tuple(range(N_GEOMETRY)),  # about the mass estimate and the centroid, near, object
     "mass": (0, 1, 2, 3, 4, 5, 12, 13),  # about the mass estimate only, near, object
@@ -247,7 +249,9 @@ class AGNConfig:
     table_weight: float = 0.0  # weight of the plain-table term of the loss; 0 is eq. 1 exactly
     affordance_heads: bool = True  # one output map per affordance, the queried one's is read
     context: int = 0  # residual dilated 3x3 convs on the fused map before the USB
-    keypoints: int = 0  # learned keypoints whose offsets the query map gains (vtmodels.keypoints)
+    keypoints: int = (
+        0  # learned keypoints whose offsets the query map gains (vtmodels.nets.keypoints)
+    )
     keypoint_lines: int = 0  # signed distances to lines through them, into the dense head
     keypoint_anchor: float = 0.0  # weight of the term pulling keypoint 0 to the object's centre
     label_all_maps: bool = False  # with affordance_heads: the outcome labels every map it decides
@@ -349,7 +353,7 @@ class AGN(nn.Module):
         )
         self.context = ContextBlock(d, config.context, norm)
         self.usb = head
-        # The registered support pathway (vtmodels.mass_belief): supports -> mass -> geometry.
+        # The registered support pathway (vtmodels.nets.mass_belief): supports -> mass -> geometry.
         self.mass = (
             MassBelief(d if self.touch_mlp else 0, d, config.grasp_rule) if registered else None
         )

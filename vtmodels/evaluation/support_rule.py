@@ -6,16 +6,16 @@ no pose: each support's object mask is registered to the query's
 with equal weight), its line (the push direction, or a grasp's closing axis, through its point)
 is carried into the query's frame, and its outcome votes on where the hidden mass lies, for
 each object pixel ``x`` of the query with moment arm ``tau(x)`` about the line
-(:func:`vtmodels.mass_belief.moment_arms`, px, positive clockwise):
+(:func:`vtmodels.nets.mass_belief.moment_arms`, px, positive clockwise):
 
     push turned cw      tau(x) > 0            push translated   |tau(x)| <= 2.5 px
     push turned ccw     tau(x) < 0            stable grasp      |tau(x)| <= 5 px
     mixed push, failed grasp: no vote
 
 The mass estimate is the mean of the object pixels with the most votes, and the episode is
-scored by the ``centroid`` rule (:func:`vtmodels.reference.centroid_scores`) about it instead of
-about the centroid. With no supports every pixel ties and the rule is ``centroid``. It needs
-only images, points, angles and outcomes, so it is computable on real data too.
+scored by the ``centroid`` rule (:func:`vtmodels.evaluation.reference.centroid_scores`) about it
+instead of about the centroid. With no supports every pixel ties and the rule is ``centroid``. It
+needs only images, points, angles and outcomes, so it is computable on real data too.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import torch
 from vtdata.registration import mask_centroids, register, to_query_frame
 from vtdata.segment import object_mask
 from vtdata.store import Dataset, affordance_labels
-from vtmodels.mass_belief import moment_arms, rule_votes
+from vtmodels.nets.mass_belief import moment_arms, rule_votes
 
 BATCH = 64  # episodes registered at once
 
@@ -66,8 +66,8 @@ def voted_centres(
 
 def episode_centres(ds: Dataset, queries: np.ndarray, supports: np.ndarray) -> np.ndarray:
     """The rule's mass estimate (x, y) px for episodes of ``ds`` (query samples [n], support
-    samples [n, k]); float64 [n, 2]. :func:`vtmodels.reference.reference_scores` scores about
-    it."""
+    samples [n, k]); float64 [n, 2]. :func:`vtmodels.evaluation.reference.reference_scores` scores
+    about it."""
     queries = np.asarray(queries, np.int64)
     supports = np.asarray(supports, np.int64).reshape(queries.size, -1)
     labels_all = affordance_labels(ds.action, ds.outcome)

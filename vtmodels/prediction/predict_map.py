@@ -5,13 +5,13 @@ What ``vt predict RUN/ IMAGE --affordance grasp --explorations EXP.json -o MAP.p
 query image, the affordance type and the previous explorations of the same object).
 
 **EXP.json** lists the previous explorations of the object shown in IMAGE; its format and
-reader are in :mod:`vtmodels.explorations`.
+reader are in :mod:`vtmodels.prediction.explorations`.
 
 **The model's input** is built by the episode loader itself: the query and the explorations
 become a small in-memory :class:`vtdata.store.Dataset` (one configuration, the affordance's
 action, each exploration's outcome the one that counts as success or failure for the
-affordance), and :class:`vtdata.episodes.EpisodeDataset` with the checkpoint's touch statistics
-assembles the one episode (support disks green/red, masks, standardised touch, affordance
+affordance), and :class:`vtdata.fewshot.episodes.EpisodeDataset` with the checkpoint's touch
+statistics assembles the one episode (support disks green/red, masks, standardised touch, affordance
 one-hot) exactly as in training and scoring, without flips.
 """
 
@@ -31,13 +31,13 @@ import torch
 
 from vtdata import schema as S
 from vtdata.atomic import temp_beside
-from vtdata.episodes import EpisodeDataset, EpisodeList, episode_loader
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeDataset, EpisodeList, episode_loader
+from vtdata.fewshot.touch import TOUCH_DIM, TouchStats
 from vtdata.store import Dataset
-from vtdata.touch import TOUCH_DIM, TouchStats
-from vtmodels import overlay
 from vtmodels.checkpoint import META_FILE, VtCheckpointError, checkpoint_folder, load_checkpoint
-from vtmodels.explorations import (
+from vtmodels.prediction import overlay
+from vtmodels.prediction.explorations import (
     Exploration,
     VtPredictError,
     check_readings,
@@ -102,7 +102,7 @@ def episode_dataset(
         ft=ft.astype(np.float32),
         tactile=tactile.astype(np.float32),
         pose=np.full((n, 3), np.nan, np.float32),
-        provenance={"generator": "vtmodels.predict_map.episode_dataset"},
+        provenance={"generator": "vtmodels.prediction.predict_map.episode_dataset"},
     )
 
 
@@ -114,7 +114,7 @@ def episode_batch(
     stats: TouchStats,
 ) -> Batch:
     """The one episode (query, every exploration as a support, ``affordance``) as a Batch of
-    size 1, assembled by :class:`vtdata.episodes.EpisodeDataset` and :func:`episode_loader`
+    size 1, assembled by :class:`vtdata.fewshot.episodes.EpisodeDataset` and :func:`episode_loader`
     with ``stats`` (the checkpoint's touch statistics) and no flips."""
     ds = episode_dataset(query_image, explorations, affordance)
     k = len(explorations)
@@ -338,8 +338,8 @@ def render_overlay(
     alpha: float = overlay.ALPHA,
     normalize: bool = False,
 ) -> np.ndarray:
-    """The overlay picture of :mod:`vtmodels.overlay` for ``pred``: uint8 [88 s, 88 s, 3] RGB,
-    argmax ringed in white, explorations made on the query's own view ringed green/red."""
+    """The overlay picture of :mod:`vtmodels.prediction.overlay` for ``pred``: uint8 [88 s, 88 s, 3]
+    RGB, argmax ringed in white, explorations made on the query's own view ringed green/red."""
     marks = [
         (float(e.point[0]), float(e.point[1]), e.success)
         for e, same in zip(pred.explorations, pred.same_view, strict=True)

@@ -1,9 +1,9 @@
 """Training an affordance model on one fold: plain functions over ``model.loss`` (DESIGN 8).
 
-* :func:`train_one_epoch` and :func:`evaluate_loss` are the loop (:mod:`vtmodels.train_loop`);
-  :func:`train` runs a whole fold (episodes, touch statistics, Adam, checkpoints, curve) as its
-  :class:`~vtmodels.train_config.TrainConfig` asks, and :func:`train_from_files` is the same
-  from file paths (what ``vt train`` calls).
+* :func:`train_one_epoch` and :func:`evaluate_loss` are the loop
+  (:mod:`vtmodels.training.train_loop`); :func:`train` runs a whole fold (episodes, touch
+  statistics, Adam, checkpoints, curve) as its :class:`~vtmodels.training.train_config.TrainConfig`
+  asks, and :func:`train_from_files` is the same from file paths (what ``vt train`` calls).
 * Optimiser and recipe: Adam with L2 weight decay (``torch.optim.Adam``). A **training recipe**
   (:data:`RECIPES`) names the learning rate, weight decay, schedule and the model fields that go
   with them: ``paper`` is section III-A literally (lr 5e-4, weight decay 2e-4, constant, no
@@ -13,16 +13,17 @@
   every results file that scores it.
 * Deterministic: every random draw is a function of ``seed`` and the epoch number: weights are
   initialised from ``torch.Generator().manual_seed(seed)``, supports and flips from
-  ``(seed, epoch)`` (:meth:`vtdata.episodes.EpisodeDataset.set_epoch`), the episode order from
-  ``(seed, epoch)`` (:class:`vtdata.episodes.EpisodeSampler`); the model has no dropout. The same
-  command on the same machine and thread count gives the same weights, bit for bit.
+  ``(seed, epoch)`` (:meth:`vtdata.fewshot.episodes.EpisodeDataset.set_epoch`), the episode order
+  from ``(seed, epoch)`` (:class:`vtdata.fewshot.episodes.EpisodeSampler`); the model has no
+  dropout. The same command on the same machine and thread count gives the same weights, bit for
+  bit.
 * Checkpoints: after every epoch (and when ``max_steps`` stops a run inside one), a folder
   ``RUN/checkpoints/epoch_NNNN/`` with ``model.safetensors`` + ``checkpoint.json``
   (:mod:`vtmodels.checkpoint`), ``optimizer.safetensors`` (Adam's moments and step counts) and
   ``trainer.json`` (epoch, step within the epoch, history, partial sums), written by
-  :mod:`vtmodels.train_state`. Because the random state is the epoch number, those files are the
-  whole state: ``resume=True`` continues from the newest folder to the same final weights as an
-  uninterrupted run. ``RUN/model.safetensors`` and ``RUN/checkpoint.json`` are the newest
+  :mod:`vtmodels.training.train_state`. Because the random state is the epoch number, those files
+  are the whole state: ``resume=True`` continues from the newest folder to the same final weights as
+  an uninterrupted run. ``RUN/model.safetensors`` and ``RUN/checkpoint.json`` are the newest
   checkpoint (hard links), ``RUN/curve.png`` the training curve and ``RUN/history.json`` its
   numbers. Nothing is pickled.
 * ``precision="bf16"``: autocast to bfloat16 on CPU (AMX) and CUDA; the maps, the attention and
@@ -50,13 +51,12 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
 from vtdata import __version__
-from vtdata.episodes import EpisodeDataset, episode_loader, make_eval_episodes
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeDataset, episode_loader, make_eval_episodes
+from vtdata.fewshot.touch import TouchStats
 from vtdata.splits import Splits, load_splits, make_splits, splits_from_dict, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
-from vtdata.touch import TouchStats
-from vtmodels.map_loss import table_margin
-from vtmodels.recipes import TrainingRecipe
+from vtmodels.nets.map_loss import table_margin
 from vtmodels.registry import (
     AffordanceModel,
     ModelConfig,
@@ -66,9 +66,10 @@ from vtmodels.registry import (
     replace_config,
 )
 from vtmodels.results import git_commit
-from vtmodels.train_config import RESUMABLE_CHANGES, TrainConfig
-from vtmodels.train_loop import Batch, MetricSums, evaluate_loss, train_one_epoch
-from vtmodels.train_state import start_or_resume, weights_digest, write_checkpoint
+from vtmodels.training.recipes import TrainingRecipe
+from vtmodels.training.train_config import RESUMABLE_CHANGES, TrainConfig
+from vtmodels.training.train_loop import Batch, MetricSums, evaluate_loss, train_one_epoch
+from vtmodels.training.train_state import start_or_resume, weights_digest, write_checkpoint
 
 log = logging.getLogger(__name__)
 

@@ -18,7 +18,8 @@ physics does (DESIGN section 7; Push-Net's centre-of-mass estimate, Li, Hsu and 
 
        e(x) = sum_r w_r [ beta * vote(outcome, tau_r(x)) + sum_j c_j(z) phi_j(tau_r(x)) ]
 
-   ``vote`` is the support-reading rule's (:mod:`vtmodels.support_rule`): a push that turned cw
+   ``vote`` is the support-reading rule's (:mod:`vtmodels.evaluation.support_rule`): a push
+   that turned cw
    says ``tau > 0``, ccw ``tau < 0``, translate ``|tau| <= 2.5 px``, a stable grasp ``|tau| <= 5
    px`` from its closing axis; ``beta`` is learned (from 2). ``phi_j`` are fixed functions of
    the moment arm (``tanh(tau / s)`` and ``tanh(|tau| / s)``, ``s`` = 2, 6, 16 px, and ``tau /

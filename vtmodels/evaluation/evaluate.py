@@ -2,12 +2,13 @@
 
 For every model, setting (``seen``, ``unseen``) and fold of a split file:
 
-1. train the model on the fold's training part (:func:`vtmodels.train.train`, budget below);
+1. train the model on the fold's training part (:func:`vtmodels.training.train.train`, budget
+   below);
 2. score the fold's fixed evaluation episodes, the same list for every model
-   (:func:`vtdata.episodes.make_eval_episodes` over the fold's test part, one list per k, saved
-   under ``RESULTS/episodes/`` with its sha256): the score of an episode is the predicted map at
-   the query's point (:func:`vtmodels.predict.predict_scores`, nearest pixel, forward pass in the
-   training precision), its label the query's success for the queried affordance;
+   (:func:`vtdata.fewshot.episodes.make_eval_episodes` over the fold's test part, one list per k,
+   saved under ``RESULTS/episodes/`` with its sha256): the score of an episode is the predicted map
+   at the query's point (:func:`vtmodels.prediction.predict.predict_scores`, nearest pixel, forward
+   pass in the training precision), its label the query's success for the queried affordance;
 3. write one results file (:mod:`vtmodels.results`) with the AUROC per (affordance, k).
 
 A model answers the affordances it was built for (``model.affordances``; the baseline answers one,
@@ -33,13 +34,13 @@ an error, not silently mixed in.
 
 **Budgets** (:data:`vtmodels.budgets.BUDGETS`): the paper trains 1000 epochs with Adam 5e-4
 (section III-A). Each budget names its epochs, its step caps and its training recipe
-(:data:`vtmodels.recipes.RECIPES`); all of them are recorded in every results file (``budget``,
-``epochs``, ``max_steps_per_epoch``, ``max_steps``, ``recipe``):
+(:data:`vtmodels.training.recipes.RECIPES`); all of them are recorded in every results file
+(``budget``, ``epochs``, ``max_steps_per_epoch``, ``max_steps``, ``recipe``):
 
 * ``quick``, 300 optimiser steps per fold, narrow recipe: the chain working on real figures
   (``vt quickstart``).
-* ``cpu``, 600 optimiser steps per fold, narrow recipe (:data:`vtmodels.recipes.RECIPES`: batch
-  norm, Adam 2e-3 after a 50-step warm-up, CNN widths 8, 16, 32). An AGN-T step at batch 32,
+* ``cpu``, 600 optimiser steps per fold, narrow recipe (:data:`vtmodels.training.recipes.RECIPES`:
+  batch norm, Adam 2e-3 after a 50-step warm-up, CNN widths 8, 16, 32). An AGN-T step at batch 32,
   k = 5 takes about 0.5 s in fp32 on one AVX2 core (``bench/learn.py``), so the 50 folds of
   baseline + AGN + AGN-T on sim-vtgp and baseline + AGN on sim-ycbusr, both settings, train in
   about 50 x 600 x 0.5 s / 2 jobs = 2.1 h with ``--jobs 2``, before scoring.
@@ -50,9 +51,10 @@ an error, not silently mixed in.
 ``torch.set_num_threads(max(1, cores // N))``. Results are deterministic for a given ``jobs``
 (CPU training is seeded); a different thread count can change the last float bits of training.
 
-The parts beside this module: :mod:`vtmodels.eval_config` (what runs and where each part is
-written), :mod:`vtmodels.scoring` (one trained run scored on the fixed episodes; ``vt score``)
-and :mod:`vtmodels.eval_jobs` (the same folds as shell commands for a cluster scheduler).
+The parts beside this module: :mod:`vtmodels.evaluation.eval_config` (what runs and where each part
+is written), :mod:`vtmodels.evaluation.scoring` (one trained run scored on the fixed episodes;
+``vt score``) and :mod:`vtmodels.evaluation.eval_jobs` (the same folds as shell commands for a
+cluster scheduler).
 """
 
 from __future__ import annotations
@@ -72,11 +74,11 @@ import numpy as np
 import torch
 
 from vtdata.atomic import write_text_atomic
-from vtdata.episodes import EpisodeList
 from vtdata.errors import VtError
+from vtdata.fewshot.episodes import EpisodeList
+from vtdata.fewshot.touch import touch_vectors
 from vtdata.splits import Splits, load_splits, make_splits, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
-from vtdata.touch import touch_vectors
 from vtmodels.budgets import (
     BUDGETS,
     QUICKSTART_FOLDS,
@@ -86,9 +88,11 @@ from vtmodels.budgets import (
     QUICKSTART_SCALE,
     QUICKSTART_SETTINGS,
 )
-from vtmodels.eval_config import EvalConfig, run_dir_for
-from vtmodels.leaderboard import rows_from_results, write_csv
-from vtmodels.reference import REFERENCES, references_for, score_reference
+from vtmodels.evaluation.eval_config import EvalConfig, run_dir_for
+from vtmodels.evaluation.leaderboard import rows_from_results, write_csv
+from vtmodels.evaluation.reference import REFERENCES, references_for, score_reference
+from vtmodels.evaluation.roc import plot_k_curves, plot_roc_curves
+from vtmodels.evaluation.scoring import eval_episodes, score_run
 from vtmodels.registry import model_entry
 from vtmodels.results import (
     VtResultsError,
@@ -97,10 +101,8 @@ from vtmodels.results import (
     result_file_name,
     write_result,
 )
-from vtmodels.roc import plot_k_curves, plot_roc_curves
-from vtmodels.scoring import eval_episodes, score_run
-from vtmodels.train import train
-from vtmodels.train_config import TrainConfig
+from vtmodels.training.train import train
+from vtmodels.training.train_config import TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -116,8 +118,9 @@ LEADERBOARD_FILE = "leaderboard.csv"
 
 
 def _train_config(cfg: EvalConfig, model: str, setting: str, fold: int) -> TrainConfig:
-    """The :class:`vtmodels.train_config.TrainConfig` of one fold under ``cfg`` (resolved). The test
-    loss on the training curve is skipped except for the paper budget: scoring is the test."""
+    """The :class:`vtmodels.training.train_config.TrainConfig` of one fold under ``cfg``
+    (resolved). The test loss on the training curve is skipped except for the paper budget:
+    scoring is the test."""
     return TrainConfig(
         model=model,
         setting=setting,
@@ -332,8 +335,8 @@ def _write_references(
     out_dir: Path,
     episodes_sha: str,
 ) -> None:
-    """The reference rows (:mod:`vtmodels.reference`) of one (setting, fold), on its episodes;
-    a file already there for the same split and episodes is kept."""
+    """The reference rows (:mod:`vtmodels.evaluation.reference`) of one (setting, fold), on its
+    episodes; a file already there for the same split and episodes is kept."""
     for name in references_for(ds, setting):
         path = out_dir / result_file_name(name, setting, fold)
         if path.exists():
