@@ -138,7 +138,16 @@ def transitions_cmd(
     ),
     epsilon: float = typer.Option(0.3, "--epsilon", help="eps-greedy: share of random actions."),
     dqn: Path | None = typer.Option(
-        None, "--dqn", help="eps-greedy: a DQN run to be greedy with (default: the map's argmax)."
+        None,
+        "--dqn",
+        help="eps-greedy: a DQN run to be greedy with (default: the best landing point on the"
+        " object by the state's map).",
+    ),
+    behaviour_model: Path | None = typer.Option(
+        None,
+        "--behaviour-model",
+        help="eps-greedy in state t: a vt train agn run whose map the greedy moves follow (the"
+        " state does not show it). Default: the location map's object pixels.",
     ),
     poses: int = typer.Option(10, "--poses", help="Random poses per configuration."),
     explorations: str = typer.Option(
@@ -182,6 +191,7 @@ def transitions_cmd(
             location_model=location_model,
             location_grid_px=grid_px,
             dqn_run=dqn,
+            behaviour_model=behaviour_model,
             splits=splits,
             fold=fold,
             setting=setting,
@@ -200,6 +210,15 @@ def transitions_cmd(
 def train_dqn_cmd(
     transitions: Path = typer.Argument(..., help="A vt transitions file (.h5)."),
     output: Path = typer.Option(..., "-o", "--output", help="Run folder to write."),
+    algo: str = typer.Option(
+        "cql",
+        "--algo",
+        help="cql: conservative Q-learning (TD loss + alpha x (logsumexp_a Q - Q of the logged"
+        " action), Kumar et al. 2020); dqn: the TD loss alone (the paper's offline DQN).",
+    ),
+    cql_alpha: float = typer.Option(
+        1.0, "--cql-alpha", help="cql: weight of the conservative term (d3rlpy's default 1)."
+    ),
     epochs: int = typer.Option(20, "--epochs", help="Passes over the training transitions."),
     max_updates: int | None = typer.Option(
         None, "--max-updates", help="Stop after this many updates (overrides --epochs)."
@@ -219,14 +238,17 @@ def train_dqn_cmd(
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
     threads: int = typer.Option(0, "--threads", help=THREADS_HELP),
 ) -> None:
-    """Train the three-branch DQN (Q = Q_s + Q_md + Q_ms, Double-DQN target, target network)
-    offline from a transitions file; prints held-out TD error, initial-state value and action
-    match per epoch."""
+    """Train the three-branch Q network (Q = Q_s + Q_md + Q_ms, Double-DQN target, target
+    network) offline from a transitions file, by conservative Q-learning (default) or the plain
+    DQN; prints held-out TD error, initial-state value beside the behaviour's return, and
+    action match per epoch."""
     from vtmodels.rl.dqn_train import DQNTrainConfig, load_dqn, train_dqn
     from vtmodels.rl.transitions import load_transitions
 
     _threads(threads)
     cfg = DQNTrainConfig(
+        algo=algo,
+        cql_alpha=cql_alpha,
         gamma=gamma,
         lr=lr,
         batch_size=batch_size,
@@ -279,6 +301,7 @@ def train_dqn_cmd(
         )
     con = Console()
     con.print(t)
+    con.print(f"learner: {meta['learner']}")
     con.print(f"wrote {run}/checkpoint.json, {run}/model.safetensors", soft_wrap=True)
 
 
@@ -348,8 +371,12 @@ def eval_policy_cmd(
 
 
 def print_policy_table(results: dict[str, Any], con: Console) -> None:
-    """The success rates of a policy results document beside the paper's Table IV."""
-    from vtmodels.rl.policy_eval import REPORTED_TABLE_IV
+    """The success rates of a policy results document beside the paper's Table IV, by
+    affordance and e: the reference rows (random, oracle) around the six frameworks, and for
+    each RL framework its learnt start-state value V(s0) beside the return its greedy policy
+    got (same reward and discount)."""
+    from vtmodels.rl.explore_env import ENV_AFFORDANCES
+    from vtmodels.rl.policy_eval import REPORTED_TABLE_IV, ROWS
 
     paper = {(f, a, e): v for f, a, e, v in REPORTED_TABLE_IV}
     t = Table(
@@ -364,19 +391,28 @@ def print_policy_table(results: dict[str, Any], con: Console) -> None:
         "95 % Wilson",
         "sd over configs",
         "within budget %",
+        "V(s0)",
+        "greedy return",
         "paper %",
     ):
         t.add_column(c, justify="left" if c in ("affordance", "framework") else "right")
-    within = {
-        (m["framework"], m["affordance"], m["explorations"]): m["value"]
-        for m in results["metrics"]
-        if m["metric"] == "success_within_budget"
-    }
+    by_metric: dict[str, dict[tuple[str, str, int], float]] = {}
     for m in results["metrics"]:
-        if m["metric"] != "success_rate":
-            continue
         key = (m["framework"], m["affordance"], m["explorations"])
-        w = within.get(key)
+        by_metric.setdefault(m["metric"], {})[key] = m["value"]
+    rows = [m for m in results["metrics"] if m["metric"] == "success_rate"]
+    rows.sort(
+        key=lambda m: (
+            ENV_AFFORDANCES.index(m["affordance"]),
+            m["explorations"],
+            ROWS.index(m["framework"]) if m["framework"] in ROWS else len(ROWS),
+        )
+    )
+    for m in rows:
+        key = (m["framework"], m["affordance"], m["explorations"])
+        w = by_metric.get("success_within_budget", {}).get(key)
+        v0 = by_metric.get("start_value", {}).get(key)
+        ret = by_metric.get("greedy_return", {}).get(key)
         t.add_row(
             m["affordance"],
             str(m["explorations"]),
@@ -385,9 +421,30 @@ def print_policy_table(results: dict[str, Any], con: Console) -> None:
             f"{_pct(m['ci_low'])} - {_pct(m['ci_high'])}",
             _pct(m["std"]),
             "-" if w is None else f"{100 * w:.1f}",
+            "-" if v0 is None else f"{v0:.3f}",
+            "-" if ret is None else f"{ret:.3f}",
             "-" if key not in paper else f"{paper[key]:.2f}",
         )
     con.print(t)
+    learners = {
+        name: prov["learner"]
+        for name, prov in results.get("frameworks", {}).items()
+        if prov.get("learner")
+    }
+    for name, learner in learners.items():
+        behaviour = results["frameworks"][name].get("behaviour") or {}
+        alpha, eps = learner.get("cql_alpha"), behaviour.get("epsilon")
+        con.print(
+            f"{name}: learner {learner.get('algo')}"
+            + ("" if alpha is None else f" (alpha {alpha:g})")
+            + f", gamma {learner.get('gamma')}; behaviour {behaviour.get('policy')}"
+            + ("" if eps is None else f" (epsilon {eps:g})"),
+            soft_wrap=True,
+        )
+    con.print(
+        "random: where a random explorer tries; oracle: the object pixel of highest success"
+        " probability for the true configuration (the ceiling)"
+    )
 
 
 def plan_cmd(
@@ -416,6 +473,11 @@ def plan_cmd(
         "--location-model",
         help="A vt train location run; default: the simulator's own region map (oracle).",
     ),
+    algo: str | None = typer.Option(
+        None,
+        "--algo",
+        help="Offline learner of the three DQNs: cql or dqn (default: the budget's, cql).",
+    ),
     seed: int = typer.Option(0, "--seed", help="Seed of poses, explorations and weights."),
 ) -> None:
     """The whole Table IV run under a named budget: the affordance models (given or trained),
@@ -429,7 +491,11 @@ def plan_cmd(
     if jobs < 1:
         raise VtError(f"--jobs {jobs}: expected at least 1 process")
     loc = None if location_model is None else str(location_model)
-    cfg = PlanConfig(fold=fold, setting=setting, jobs=jobs, seed=seed, location_model=loc)
+    if algo is not None and algo not in ("cql", "dqn"):
+        raise VtError(f"--algo {algo!r} is not one of cql, dqn")
+    cfg = PlanConfig(
+        fold=fold, setting=setting, jobs=jobs, seed=seed, location_model=loc, algo=algo
+    )
     cfg = with_budget(cfg, budget)
     results = run_plan(
         dataset,

@@ -236,6 +236,8 @@ def random_versus_offline_dqn(
     n_poses: int,
     n_updates: int,
     n_location_classes: int,
+    algo: str = "dqn",
+    cql_alpha: float = 1.0,
 ) -> tuple[float, float, dict[str, Any]]:
     """Log ``n_poses`` random-policy grasp episodes per configuration, train the tiny DQN offline
     from the file, and return the success rates within the budget (random, DQN) over fresh
@@ -255,7 +257,14 @@ def random_versus_offline_dqn(
     )
     data = load_transitions(path)
     train = DQNTrainConfig(
-        max_updates=n_updates, batch_size=32, lr=1e-3, gamma=0.9, target_update_interval=50, seed=0
+        algo=algo,
+        cql_alpha=cql_alpha,
+        max_updates=n_updates,
+        batch_size=32,
+        lr=1e-3,
+        gamma=0.9,
+        target_update_interval=50,
+        seed=0,
     )
     learner, meta = load_dqn(train_dqn(path, out / "run", train, data.dqn_config(**_tiny())))
     eval_starts = episode_starts(sim.config_names, sim.sample_pose, ["grasp"], 20, [1], seed=99)
@@ -266,16 +275,31 @@ def random_versus_offline_dqn(
     return random_rate, dqn_rate, meta
 
 
-def test_offline_dqn_beats_the_random_behaviour_policy(tmp_path: Path, one_thread: None) -> None:
+@pytest.mark.parametrize(("algo", "alpha"), [("dqn", 0.0), ("cql", 0.1)])
+def test_offline_learner_beats_the_random_behaviour_policy(
+    tmp_path: Path, one_thread: None, algo: str, alpha: float
+) -> None:
+    """The plain DQN, and CQL with a light conservative weight: on a random log CQL(H) pulls
+    the policy toward the logged (uniform) actions, so at alpha 1 it stays near the behaviour
+    (measured: 0.21 against random's 0.20; alpha 0.3: 0.36; alpha 0.1: 0.68; dqn: 0.79)."""
     sim = FakeSimulator()
     env = ExplorationEnv(sim, "t", oracle_location_map(sim), config=EnvConfig(budget=4))
     random_rate, dqn_rate, meta = random_versus_offline_dqn(
-        sim, env, tmp_path, ["bar/w2"], n_poses=20, n_updates=300, n_location_classes=5
+        sim,
+        env,
+        tmp_path,
+        ["bar/w2"],
+        n_poses=20,
+        n_updates=300,
+        n_location_classes=5,
+        algo=algo,
+        cql_alpha=alpha,
     )
+    assert meta["learner"]["algo"] == algo
     # Held-out TD error and the other offline metrics are recorded per epoch.
     assert all(np.isfinite(m["td_error"]) for m in meta["metrics"])
     # 80 evaluation episodes (new poses, all four configurations); the random policy succeeds
-    # about 1 time in 5 (0.20 at this seed), the DQN about 2 in 3 (0.64).
+    # about 1 time in 5 (0.20 at this seed), the learnt policies 2 in 3 or more.
     assert dqn_rate >= random_rate + 0.25, (dqn_rate, random_rate)
 
 

@@ -13,7 +13,7 @@ from tests.conftest import run_vt
 from tests.test_policy_eval import _checkpoint
 from vtmodels.budgets import BUDGETS, POLICY_BUDGETS, PolicyBudget
 from vtmodels.rl.plan import STATES, PlanConfig, find_affordance_runs, run_plan
-from vtmodels.rl.policy_eval import FRAMEWORKS
+from vtmodels.rl.policy_eval import ROWS
 from vtmodels.rl.transitions import load_transitions
 
 TINY = PolicyBudget(
@@ -52,6 +52,7 @@ def test_named_policy_budgets_train_their_models_with_a_named_training_budget() 
     assert set(POLICY_BUDGETS) == {"cpu", "paper"}
     for b in POLICY_BUDGETS.values():
         assert b.affordance_budget in BUDGETS and b.min_episodes >= 300
+        assert b.behaviour in ("random", "eps-greedy") and b.algo in ("cql", "dqn")
     assert POLICY_BUDGETS["cpu"].affordance_budget == "cpu"
 
 
@@ -64,7 +65,7 @@ def test_plan_trains_three_dqns_on_the_given_models_and_scores_six_frameworks(
     cfg = PlanConfig(budget=TINY, explorations=(1, 2), affordances=("grasp",), attempts=2)
     said: list[str] = []
     res = run_plan(vtgp, out, cfg, affordance_runs=runs, say=said.append)
-    assert set(res["frameworks"]) == set(FRAMEWORKS)
+    assert set(res["frameworks"]) == set(ROWS)  # the six and the random and oracle rows
     plan = res["run"]["plan"]
     assert plan["budget"]["name"] == "tiny"
     assert plan["affordance_runs"] == {m: str(runs / m) for m in ("baseline", "agn", "agn-t")}
@@ -76,6 +77,11 @@ def test_plan_trains_three_dqns_on_the_given_models_and_scores_six_frameworks(
         assert (used or {}).get("run") == (None if model is None else str(runs / model))
         data = load_transitions(out / "transitions" / f"{state}.h5")
         assert data.n_rows > 0
+        # The budget's behaviour (eps-greedy on the map, epsilon in the file) and learner.
+        assert data.policy == "eps-greedy" and data.attrs["epsilon"] == TINY.epsilon
+        assert meta["learner"]["algo"] == "cql" and meta["learner"]["cql_alpha"] == 1.0
+        guide = data.provenance()["provenance"]["behaviour_model"]
+        assert (guide or {}).get("run") == (str(runs / "agn-t") if state == "t" else None)
     # The DQNs' logged episodes share starts: same number of train and test episodes.
     sizes = {
         s: tuple(
@@ -91,7 +97,12 @@ def test_plan_trains_three_dqns_on_the_given_models_and_scores_six_frameworks(
         sorted(zip(g["config"], g["pose"], strict=True))
         for _, g in per.groupby(["framework", "explorations"])
     ]
-    assert all(k == keys[0] for k in keys) and len(keys) == 3 * 2 + 3 * 2
+    assert all(k == keys[0] for k in keys) and len(keys) == 3 * 2 + 3 * 2 + 2 * 2
+    # Each RL cell has the learnt start value beside the greedy policy's return.
+    metrics = {(m["framework"], m["explorations"], m["metric"]) for m in res["metrics"]}
+    for fw in ("t+rl", "agn+rl", "agn-t+rl"):
+        assert {(fw, 1, "start_value"), (fw, 1, "greedy_return")} <= metrics
+    assert res["frameworks"]["agn-t+rl"]["behaviour"]["epsilon"] == TINY.epsilon
     secs = plan["seconds"]  # jobs 1: the three states one after the other, inside the step
     per_state = sum(secs[f"dqn-{s}"] for s in STATES)
     assert res["run"]["wall_s"] >= secs["transitions_and_dqns"] >= per_state > 0
@@ -139,8 +150,14 @@ def test_vt_plan_prints_its_time_and_refuses_a_folder_without_the_models(
     assert code == 0, err
     assert "took " in stdout and " s with --jobs 2 (budget cpu)" in stdout
     res = json.loads((out / "policy_results.json").read_text())
-    assert set(res["frameworks"]) == set(FRAMEWORKS)
+    assert set(res["frameworks"]) == set(ROWS)
     assert {m["affordance"] for m in res["metrics"]} == {"grasp", "push_translate"}
+    # The printed table and the leaderboard carry the reference rows.
+    assert "oracle" in stdout and "random" in stdout and "V(s0)" in stdout
+    csv = pd.read_csv(out / "policy_leaderboard.csv")
+    ours = csv[csv["source"] == "vt"]
+    assert {"random", "oracle"} <= set(ours[ours["metric"] == "success_rate"]["model"])
+    assert set(ours[ours["metric"] == "start_value"]["model"]) == {"t+rl", "agn+rl", "agn-t+rl"}
 
 
 def test_find_affordance_runs_reads_a_vt_eval_folder(tmp_path: Path) -> None:

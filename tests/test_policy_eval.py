@@ -61,6 +61,68 @@ def test_success_metrics_by_hand() -> None:
     assert metrics == {"success_rate": 0.5, "success_within_budget": 1.0}
 
 
+def test_start_value_and_greedy_return_metrics_by_hand() -> None:
+    rows = [
+        {
+            "framework": "agn-t+rl",
+            "affordance": "grasp",
+            "explorations": 1,
+            "config": c,
+            "pose": j,
+            "success": False,
+            "success_within_budget": True,
+            "attempts": 2,
+            "start_value": v,
+            "greedy_return": g,
+        }
+        for j, (c, v, g) in enumerate((("A", 1.0, 0.5), ("A", 2.0, 0.0), ("B", 0.0, 1.0)))
+    ]
+    m = {x["metric"]: x for x in success_metrics(rows)}
+    assert m["start_value"]["value"] == pytest.approx(1.0)
+    assert m["greedy_return"]["value"] == pytest.approx(0.5)
+    # sd over the configurations' means (A: 1.5, B: 0.0), ddof 1
+    assert m["start_value"]["std"] == pytest.approx(1.5 / math.sqrt(2))
+    # normal 95 % interval of the mean: 1.96 * sd(1, 2, 0; ddof 1) / sqrt(3) = 1.96 / sqrt(3)
+    half = 1.96 * 1.0 / math.sqrt(3)
+    assert (m["start_value"]["ci_low"], m["start_value"]["ci_high"]) == pytest.approx(
+        (1.0 - half, 1.0 + half)
+    )
+    # The reference rows carry no values: only the success rate.
+    ref = [dict(r, framework="oracle") for r in rows]
+    for r in ref:
+        del r["start_value"], r["greedy_return"]
+    assert [x["metric"] for x in success_metrics(ref)] == ["success_rate"]
+
+
+def test_oracle_point_is_the_best_pixel_and_scores_as_independent_trials() -> None:
+    """The oracle's pixel for a grasp on sim-vtgp: fresh trials with full noise there succeed
+    as often as its probability says, up to the binomial 99.9 % band over 200 trials and, below,
+    the upward bias of a maximum over the object's pixels of 32-draw estimates (0.1); fresh
+    trials where a random explorer tries succeed less often."""
+    from scipy.stats import binom
+
+    from vtdata.sim import Simulator
+    from vtmodels.rl.frameworks import oracle_point
+
+    sim = Simulator("sim-vtgp")
+    config = sim.config_names[0]
+    obj = sim.object_names[sim.config_object[0]]
+    pose = sim.sample_pose(np.random.default_rng(1))
+    point, prob = oracle_point(sim, config, pose, "grasp", np.random.default_rng(2), n_draws=32)
+    cells = sim.cell_map(obj, pose)
+    assert cells[int(point[1]), int(point[0])] >= 0  # on the object
+    rng = np.random.default_rng(3)
+    angle = sim.action_angle(obj, pose, 0, point)
+    wins = sum(sim.try_action(config, pose, 0, point, angle, rng).outcome == 1 for _ in range(200))
+    lo = binom.interval(0.999, 200, prob - 0.1)[0]
+    assert lo <= wins <= binom.interval(0.999, 200, prob)[1], (wins, prob)
+    random_wins = 0
+    for _ in range(200):
+        p, a = sim.sample_exploration(obj, pose, 0, rng)
+        random_wins += sim.try_action(config, pose, 0, p, a, rng).outcome == 1
+    assert random_wins < wins, (random_wins, wins)
+
+
 def test_every_framework_sees_the_same_starts_and_explorations() -> None:
     sim = FakeSimulator()
     starts = episode_starts(sim.config_names, sim.sample_pose, ["grasp"], 3, [2], seed=5)
@@ -245,7 +307,15 @@ def test_eval_policy_end_to_end(tmp_path: Path) -> None:
     )
     assert r.exit_code == 0, r.output
     res = json.loads((out / "policy_results.json").read_text())
-    assert set(res["frameworks"]) == {"baseline", "agn", "agn-t", "t+rl", "agn-t+rl"}
+    assert set(res["frameworks"]) == {
+        "random",
+        "baseline",
+        "agn",
+        "agn-t",
+        "t+rl",
+        "agn-t+rl",
+        "oracle",
+    }
     n_test = len(res["test_configs"])
     per = pd.DataFrame(res["per_episode"])
     # Every framework, affordance and e: the same (config, pose) list, once each.
@@ -264,11 +334,21 @@ def test_eval_policy_end_to_end(tmp_path: Path) -> None:
             & (per["affordance"] == m["affordance"])
             & (per["explorations"] == m["explorations"])
         ]
-        col = "success" if m["metric"] == "success_rate" else "success_within_budget"
+        col = {"success_rate": "success", "success_within_budget": "success_within_budget"}
+        col = col.get(m["metric"], m["metric"])
         assert m["value"] == pytest.approx(g[col].mean())
-        # the 95 % Wilson interval, as scipy computes it
-        ci = binomtest(int(g[col].sum()), len(g)).proportion_ci(0.95, method="wilson")
-        assert (m["ci_low"], m["ci_high"]) == pytest.approx((ci.low, ci.high), abs=1e-9)
+        if m["metric"] in ("success_rate", "success_within_budget"):
+            # the 95 % Wilson interval, as scipy computes it
+            ci = binomtest(int(g[col].sum()), len(g)).proportion_ci(0.95, method="wilson")
+            assert (m["ci_low"], m["ci_high"]) == pytest.approx((ci.low, ci.high), abs=1e-9)
+    # The greedy return by hand: gamma^(p-1) (1 + 1/(1+e^p)) after a success at attempt p.
+    rl = per[per["framework"].isin(["t+rl", "agn-t+rl"])]
+    p = rl["attempts"].to_numpy()
+    by_hand = np.where(rl["success_within_budget"], 0.9 ** (p - 1) * (1 + 1 / (1 + np.exp(p))), 0)
+    np.testing.assert_allclose(rl["greedy_return"], by_hand, rtol=1e-9)
+    assert rl["start_value"].notna().all()
     csv = pd.read_csv(out / "policy_leaderboard.csv")
-    assert (csv[csv["source"] == "vt"]["metric"] == "success_rate").all()
+    ours = csv[csv["source"] == "vt"]
+    assert set(ours["metric"]) == {"success_rate", "start_value", "greedy_return"}
+    assert {"random", "oracle"} <= set(ours["model"])
     assert "success rate" in r.output

@@ -321,6 +321,25 @@ def test_map_greedy_policy_follows_the_map() -> None:
     d, m = divmod(a, 5)
     assert (d, m) == (1, 4)  # right by 15 px reaches the highest column
     assert 0 <= RandomPolicy()(obs, np.random.default_rng(0)) < N_ACTIONS
+    # With an object that ends at column 49, the best landing point on it is right by 9 px.
+    obs["location_map"][:, :50] = 1
+    assert divmod(MapGreedyPolicy()(obs, np.random.default_rng(0)), 5) == (1, 2)
+    # State t has no map in its observation: a map from outside guides it (here falling to
+    # the right, so the move is left by 15 px, still on the object).
+    del obs["affordance_map"]
+    falling = np.tile(np.arange(88, 0, -1, dtype=np.float64), (88, 1))
+    assert divmod(MapGreedyPolicy(lambda: falling)(obs, np.random.default_rng(0)), 5) == (0, 4)
+
+
+def test_the_behaviour_epsilon_is_a_file_attribute(tmp_path: Path) -> None:
+    sim, log = make_log("t", n_poses=1)
+    kw = dict(config_names=sim.config_names, test_configs=["bar/w3"], n_location_classes=5)
+    path = write_transitions(
+        log, tmp_path / "e.h5", policy="eps-greedy", provenance={}, epsilon=0.25, **kw
+    )
+    with h5py.File(path) as h:
+        assert h.attrs["epsilon"] == 0.25 and h.attrs["policy"] == "eps-greedy"
+    assert load_transitions(path).provenance()["epsilon"] == 0.25
 
 
 @pytest.mark.parametrize(

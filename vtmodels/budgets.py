@@ -61,9 +61,13 @@ CUSTOM_BUDGET = "custom"
 class PolicyBudget:
     """A named budget of ``vt plan`` (the whole Table IV run, :mod:`vtmodels.rl.plan`): the
     training budget of the affordance models when they are trained there (:data:`BUDGETS`),
-    ``transition_poses`` random poses per configuration logged for each DQN, the DQN's
-    ``dqn_updates`` (None: ``dqn_epochs`` passes over the transitions) at ``input_pool``, and at
-    least ``min_episodes`` attempts per (framework, affordance, explorations) cell."""
+    ``transition_poses`` random poses per configuration logged for each DQN by the
+    ``behaviour`` policy (``random``, or ``eps-greedy``: a uniform action with probability
+    ``epsilon``, else the move to the best landing point on the object by the state's map, and
+    for state ``t``, which has none, by the map of ``t_behaviour_model``), the DQN's
+    ``dqn_updates`` (None: ``dqn_epochs`` passes over the transitions) at ``input_pool`` with the
+    learner ``algo`` (``cql`` with ``cql_alpha``, or ``dqn``), and at least ``min_episodes``
+    attempts per (framework, affordance, explorations) cell."""
 
     name: str
     affordance_budget: str
@@ -73,6 +77,11 @@ class PolicyBudget:
     input_pool: int
     min_episodes: int
     description: str
+    behaviour: str = "eps-greedy"
+    epsilon: float = 0.3
+    t_behaviour_model: str | None = "agn-t"
+    algo: str = "cql"
+    cql_alpha: float = 1.0
 
     def to_dict(self) -> dict[str, object]:
         return dict(self.__dict__)
@@ -87,8 +96,9 @@ POLICY_BUDGETS: dict[str, PolicyBudget] = {
         dqn_epochs=20,
         input_pool=2,
         min_episodes=300,
-        description="the affordance models at the cpu budget, 40 logged poses per configuration,"
-        " 3000 DQN updates on 44x44 maps, 300 attempts per cell",
+        description="the affordance models at the cpu budget, 40 poses per configuration logged"
+        " eps-greedy (0.3) on the maps, 3000 CQL updates (alpha 1) on 44x44 maps, 300 attempts"
+        " per cell",
     ),
     "paper": PolicyBudget(
         "paper",
@@ -99,8 +109,8 @@ POLICY_BUDGETS: dict[str, PolicyBudget] = {
         input_pool=1,
         min_episodes=300,
         description="the affordance models at the paper budget (needs a GPU); the paper gives no"
-        " DQN budget, so vt train dqn's defaults (20 epochs on 88x88 maps) on 100 logged poses"
-        " per configuration, 300 attempts per cell",
+        " DQN budget, so vt train dqn's defaults (20 epochs of CQL on 88x88 maps) on 100 poses"
+        " per configuration logged eps-greedy (0.3) on the maps, 300 attempts per cell",
     ),
 }
 

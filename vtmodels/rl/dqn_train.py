@@ -1,6 +1,21 @@
 """Offline training of the DQN of :mod:`vtmodels.rl.dqn` from a transitions file: the touch
-statistics, the learner (online and target networks, one TD update at a time), the per-epoch
+statistics, the learner (online and target networks, one update at a time), the per-epoch
 offline metrics, and the run folder (``model.safetensors`` + ``checkpoint.json``, nothing pickled).
+
+Two learners share the network and the TD target (:func:`vtmodels.rl.dqn.td_target`):
+
+* ``dqn`` (the paper's, section III-B): ``L_TD = E[(y - Q(s, a))^2]`` (or its Huber loss).
+* ``cql`` (the default): conservative Q-learning for discrete actions, CQL(H) of Kumar, Zhou,
+  Tucker and Levine 2020 ("Conservative Q-Learning for Offline Reinforcement Learning", eq. 4),
+  as d3rlpy's ``DiscreteCQL`` computes it::
+
+      L(theta) = L_TD + alpha * (1/B) sum_b [ log sum_a' exp Q(s_b, a') - Q(s_b, a_b) ]
+
+  the log-sum-exp running over all 40 joint actions and ``a_b`` the logged action. The second
+  term pushes down the Q of actions the log rarely took and pulls up the logged ones, so the
+  greedy policy's value cannot run away on actions the data never tried: the extrapolation
+  error of a plain offline DQN, whose ``max_a'`` over 40 joint actions that a log of a few
+  hundred episodes barely covers values its start states far above any return it achieves.
 """
 
 from __future__ import annotations
@@ -22,9 +37,11 @@ from torch import nn
 from vtdata.atomic import atomic_path, write_text_atomic
 from vtdata.errors import VtError
 from vtmodels.rl.dqn import MODEL_NAME, BranchQ, DQNConfig, build_network, td_target
-from vtmodels.rl.explore_env import N_STEP_SIZES
+from vtmodels.rl.explore_env import N_STEP_SIZES, joint_index
 
 log = logging.getLogger(__name__)
+
+ALGOS = ("cql", "dqn")  # the default first
 
 
 # --------------------------------------------------------------------------------------------
@@ -71,8 +88,12 @@ class DQNTrainConfig:
     """Offline training. ``n_epochs`` passes over the training transitions at ``batch_size``
     (or exactly ``max_updates`` updates when set). The target network is copied from the online
     network every ``target_update_interval`` updates. ``huber``: Huber instead of squared TD loss.
+    ``algo``: ``cql`` (TD loss + ``cql_alpha`` times the conservative term, module docstring) or
+    ``dqn`` (the TD loss alone, the paper's); ``cql_alpha`` is ignored by ``dqn``.
     """
 
+    algo: str = "cql"
+    cql_alpha: float = 1.0
     gamma: float = 0.9
     lr: float = 3e-4
     batch_size: int = 64
@@ -85,8 +106,33 @@ class DQNTrainConfig:
     seed: int = 0
     device: str = "cpu"
 
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise VtError(f"--algo {self.algo!r} is not one of {', '.join(ALGOS)}")
+        if not (math.isfinite(self.cql_alpha) and self.cql_alpha >= 0):
+            raise VtError(f"--cql-alpha {self.cql_alpha}: expected a number >= 0")
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], **overrides: Any) -> DQNTrainConfig:
+        """A recorded config; one recorded before ``algo`` existed was the plain DQN."""
+        return cls(**{"algo": "dqn", **d, **overrides})
+
+    def learner(self) -> dict[str, Any]:
+        """The algorithm and its hyper-parameters, as every result records them."""
+        out: dict[str, Any] = {"algo": self.algo, "gamma": self.gamma, "double": self.double}
+        if self.algo == "cql":
+            out["cql_alpha"] = self.cql_alpha
+        return out
+
+
+def conservative_term(joint_q: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """CQL(H)'s regulariser ``(1/B) sum_b [logsumexp_a Q(s_b, a) - Q(s_b, a_b)]``: a scalar
+    from the joint values ``joint_q`` [B, 40] and the logged joint actions ``action`` [B]."""
+    logged = joint_q.gather(1, action[:, None]).squeeze(1)
+    return (torch.logsumexp(joint_q, dim=1) - logged).mean()
 
 
 class DQNLearner:
@@ -123,7 +169,8 @@ class DQNLearner:
         terminal = batch["terminals"].to(self.device).float()
         d = batch["direction"].to(self.device)
         m = batch["step"].to(self.device)
-        q = self.online(obs).at(d, m)
+        branches = self.online(obs)
+        q = branches.at(d, m)
         with torch.no_grad():
             next_target = self.target(nxt)
             next_online = self.online(nxt) if self.train_config.double else next_target
@@ -136,8 +183,16 @@ class DQNLearner:
             self.train_config.double,
         )
         err = y - q
-        loss = F.smooth_l1_loss(q, y) if self.train_config.huber else (err * err).mean()
-        return loss, {"loss": float(loss.detach()), "q_mean": float(q.detach().mean())}
+        td = F.smooth_l1_loss(q, y) if self.train_config.huber else (err * err).mean()
+        metrics = {"td_loss": float(td.detach()), "q_mean": float(q.detach().mean())}
+        loss = td
+        if self.train_config.algo == "cql":
+            joint = joint_index(d, m)
+            conservative = conservative_term(branches.joint(), joint)
+            loss = td + self.train_config.cql_alpha * conservative
+            metrics["conservative"] = float(conservative.detach())
+        metrics["loss"] = float(loss.detach())
+        return loss, metrics
 
     def update(self, batch: Mapping[str, Any]) -> dict[str, float]:
         """One gradient step; copies the target network every ``target_update_interval``."""
@@ -333,6 +388,7 @@ def save_dqn(
         save_file(state, str(tmp))
     meta = {
         "model": MODEL_NAME,
+        "learner": learner.train_config.learner(),
         "config": learner.config.to_dict(),
         "train_config": learner.train_config.to_dict(),
         "observation_stats": learner.stats.to_dict(),
@@ -356,7 +412,7 @@ def load_dqn(run_dir: str | Path, device: str = "cpu") -> tuple[DQNLearner, dict
 
     meta, weights = read_run_folder(run_dir, MODEL_NAME, "DQN")
     cfg = DQNConfig.from_dict(meta["config"])
-    train = DQNTrainConfig(**{**meta.get("train_config", {}), "device": device})
+    train = DQNTrainConfig.from_dict(meta.get("train_config", {}), device=device)
     learner = DQNLearner(cfg, train, ObservationStats.from_dict(meta["observation_stats"]))
     try:
         state = load_file(str(weights))
@@ -371,10 +427,12 @@ def load_dqn(run_dir: str | Path, device: str = "cpu") -> tuple[DQNLearner, dict
 
 
 __all__ = [
+    "ALGOS",
     "DQNEpochMetrics",
     "DQNLearner",
     "DQNTrainConfig",
     "ObservationStats",
+    "conservative_term",
     "evaluate_offline",
     "load_dqn",
     "save_dqn",

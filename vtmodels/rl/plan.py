@@ -7,12 +7,14 @@ One command from a simulated dataset to the six frameworks' success rates:
    used, or a folder holding ``baseline/``, ``agn/``, ``agn-t/``), or else trained here by
    :func:`vtmodels.evaluate.evaluate` for that one fold with the budget's training budget (so
    they are also scored, and their AUROC is in ``OUT/affordance/leaderboard.csv``).
-2. **Transitions.** For each RL state (``t``, ``agn``, ``agn-t``) the random behaviour policy
-   is rolled in the simulator (:func:`vtmodels.rl.rollouts.log_transitions`) on the same poses
-   and explorations, the agn states reading the maps of the step-1 models:
-   ``OUT/transitions/STATE.h5``.
-3. **DQNs.** One offline DQN per state (:func:`vtmodels.rl.dqn_train.train_dqn`):
-   ``OUT/runs/dqn-STATE``. Steps 2 and 3 of the three states run in ``jobs`` processes.
+2. **Transitions.** For each RL state (``t``, ``agn``, ``agn-t``) the budget's behaviour policy
+   (eps-greedy on the map, or random) is rolled in the simulator
+   (:func:`vtmodels.rl.rollouts.log_transitions`) on the same poses and explorations, the agn
+   states reading the maps of the step-1 models (and the eps-greedy log of state ``t`` following
+   the map of the budget's ``t_behaviour_model``): ``OUT/transitions/STATE.h5``.
+3. **DQNs.** One offline learner per state (:func:`vtmodels.rl.dqn_train.train_dqn`; the
+   budget's ``algo``, CQL by default, or ``PlanConfig.algo``): ``OUT/runs/dqn-STATE``. Steps 2
+   and 3 of the three states run in ``jobs`` processes.
 4. **Success rates** of the six frameworks (:func:`vtmodels.rl.policy_eval.eval_policy`) at the
    budget's episodes per cell: ``OUT/policy_results.json`` and ``OUT/policy_leaderboard.csv``.
 
@@ -53,7 +55,8 @@ class PlanConfig:
     """What ``vt plan`` runs: the named ``budget`` (:data:`vtmodels.budgets.POLICY_BUDGETS`),
     the fold the affordance models belong to, processes, seed; ``tiny`` builds tiny affordance
     models when they are trained here (smoke tests only); ``location_model``, the location map
-    of every framework (default: the simulator's own regions)."""
+    of every framework (default: the simulator's own regions); ``algo``, the offline learner
+    (``cql`` or ``dqn``; default the budget's)."""
 
     budget: PolicyBudget = POLICY_BUDGETS["cpu"]
     fold: int = 0
@@ -66,6 +69,7 @@ class PlanConfig:
     seed: int = 0
     tiny: bool = False
     location_model: str | None = None  # a vt train location run; None: the simulator's regions
+    algo: str | None = None  # the offline learner; None: the budget's
 
 
 def find_affordance_runs(root: Path, setting: str, fold: int) -> dict[str, Path]:
@@ -113,6 +117,7 @@ def _state_chain(
     data: str,
     out: str,
     model_run: str | None,
+    guide_run: str | None,
     splits: str,
     cfg: PlanConfig,
     n_threads: int,
@@ -133,6 +138,8 @@ def _state_chain(
         Path(out) / "transitions" / f"{state}.h5",
         TransitionsConfig(
             state=state,
+            policy=b.behaviour,
+            epsilon=b.epsilon,
             n_poses=b.transition_poses,
             n_explorations=cfg.rl_explorations,
             budget=cfg.attempts,
@@ -140,12 +147,19 @@ def _state_chain(
             seed=cfg.seed,
         ),
         affordance_model=model_run,
+        behaviour_model=guide_run,
         location_model=cfg.location_model,
         splits=splits,
         fold=cfg.fold,
         setting=cfg.setting,
     )
-    train = DQNTrainConfig(n_epochs=b.dqn_epochs, max_updates=b.dqn_updates, seed=cfg.seed)
+    train = DQNTrainConfig(
+        algo=cfg.algo or b.algo,
+        cql_alpha=b.cql_alpha,
+        n_epochs=b.dqn_epochs,
+        max_updates=b.dqn_updates,
+        seed=cfg.seed,
+    )
     model_cfg = load_transitions(path).dqn_config(input_pool=b.input_pool)
     run = train_dqn(path, Path(out) / "runs" / RUN_FOLDERS[FRAMEWORK[state]], train, model_cfg)
     return str(run), time.perf_counter() - t0
@@ -191,7 +205,16 @@ def run_plan(
     jobs = max(1, min(cfg.jobs, len(STATES)))
     n_threads = max(1, (os.cpu_count() or 1) // jobs)
     args = {
-        s: (s, str(data), str(out), _model_run(models, s), str(split_path), cfg, n_threads)
+        s: (
+            s,
+            str(data),
+            str(out),
+            _model_run(models, s),
+            _guide_run(models, s, cfg.budget),
+            str(split_path),
+            cfg,
+            n_threads,
+        )
         for s in STATES
     }
     dqn_runs: dict[str, Path] = {}
@@ -234,6 +257,7 @@ def run_plan(
             run_info={
                 "plan": {
                     "budget": cfg.budget.to_dict(),
+                    "algo": cfg.algo or cfg.budget.algo,
                     "jobs": cfg.jobs,
                     "affordance_runs": {k: str(v) for k, v in models.items()},
                     "dqn_runs": {FRAMEWORK[s]: str(dqn_runs[s]) for s in STATES},
@@ -249,6 +273,13 @@ def run_plan(
 def _model_run(models: dict[str, Path], state: str) -> str | None:
     model = STATE_MODEL[state]
     return None if model is None else str(models[model])
+
+
+def _guide_run(models: dict[str, Path], state: str, budget: PolicyBudget) -> str | None:
+    """The map an eps-greedy log of state ``t`` follows (the states agn, agn-t follow theirs)."""
+    if state != "t" or budget.behaviour != "eps-greedy" or budget.t_behaviour_model is None:
+        return None
+    return str(models[budget.t_behaviour_model])
 
 
 def with_budget(cfg: PlanConfig, name: str) -> PlanConfig:

@@ -22,6 +22,13 @@ Every rate comes with its 95 % Wilson interval over the attempts (``ci_low``, ``
 each cell holds at least ``min_episodes`` attempts (``n_poses`` is raised to reach it); the
 standard deviation is over the test configurations' rates (ddof 1). The simulator scores every
 location exactly (no nearest-logged-location fallback).
+
+Beside the six, on the same starts and at every e, the reference rows of
+:mod:`vtmodels.rl.frameworks`: ``random`` (one attempt where a random explorer tries, the floor)
+and ``oracle`` (one attempt at the object pixel of highest success probability for the true
+configuration, the ceiling). Each RL cell also carries ``start_value``, the DQN's mean
+``max_a Q(s_0, a)`` over its starts, and ``greedy_return``, the mean discounted return its greedy
+policy got from them (same reward and discount): their gap is the learner's overestimation.
 """
 
 from __future__ import annotations
@@ -42,13 +49,16 @@ from vtdata.atomic import write_text_atomic
 from vtdata.errors import VtError
 from vtdata.jsonfile import read_json
 from vtmodels.metrics import wilson_interval
-from vtmodels.rl.explore_env import (
-    ENV_AFFORDANCES,
-    EnvConfig,
-    EpisodeStart,
-    ExplorationEnv,
-    ModelAffordanceMap,
-    map_argmax,
+from vtmodels.rl.explore_env import ENV_AFFORDANCES
+from vtmodels.rl.frameworks import (
+    NON_RL,
+    REFERENCES,
+    RL,
+    Framework,
+    non_rl_framework,
+    oracle_framework,
+    random_framework,
+    rl_framework,
 )
 
 log = logging.getLogger(__name__)
@@ -57,13 +67,15 @@ POLICY_RESULTS_FORMAT = 1
 METRIC_SUCCESS = "success_rate"
 METRIC_WITHIN_BUDGET = "success_within_budget"
 CI_NAME = "wilson 95 %"
+CI_MEAN = "normal 95 % of the mean"
 PAPER_TABLE_IV = (
     "Liang, Fang et al., Visuo-Tactile Manipulation Planning Using Reinforcement Learning"
     " with Affordance Representation, section IV-C, Table IV"
 )
-NON_RL = ("baseline", "agn", "agn-t")
-RL = ("t+rl", "agn+rl", "agn-t+rl")
+METRIC_START_VALUE = "start_value"  # RL: the DQN's max_a Q(s_0, a), mean over the starts
+METRIC_GREEDY_RETURN = "greedy_return"  # RL: the discounted return its greedy policy got
 FRAMEWORKS = (*NON_RL, *RL)
+ROWS = (*REFERENCES[:1], *FRAMEWORKS, *REFERENCES[1:])  # table order: random ... oracle
 # Conventional folder names inside a policy folder: RUN/baseline, RUN/agn, RUN/agn-t (vt train),
 # RUN/dqn-t, RUN/dqn-agn, RUN/dqn-agn-t (vt train dqn).
 RUN_FOLDERS = {
@@ -113,7 +125,8 @@ class PolicyEvalConfig:
     """``explorations``: the e values; ``rl_explorations``: the e values at which RL frameworks
     are evaluated (the paper's Table IV has RL at 1 and 2 only); ``n_poses`` per test
     configuration, raised so that every (framework, affordance, explorations) cell holds at least
-    ``min_episodes`` attempts; ``budget``: attempts for ``success_within_budget``."""
+    ``min_episodes`` attempts; ``budget``: attempts for ``success_within_budget``;
+    ``references``: add the ``random`` and ``oracle`` rows (evaluated at every e)."""
 
     explorations: tuple[int, ...] = (1, 2, 5)
     rl_explorations: tuple[int, ...] = (1, 2)
@@ -122,6 +135,7 @@ class PolicyEvalConfig:
     budget: int = 5
     affordances: tuple[str, ...] = ENV_AFFORDANCES
     seed: int = 0
+    references: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
@@ -193,111 +207,6 @@ def _add_dqn(
 
 
 # --------------------------------------------------------------------------------------------
-# One framework's attempt
-
-
-def _empty_location(image: np.ndarray, object_name: str, pose: np.ndarray) -> np.ndarray:
-    return np.zeros(image.shape[:2], dtype=np.uint8)
-
-
-def _empty_affordance(image: np.ndarray, explorations: Any, affordance: str) -> np.ndarray:
-    return np.zeros(image.shape[:2], dtype=np.float32)
-
-
-@dataclass
-class Framework:
-    """How one framework acts: ``attempt(start)`` returns (success of the one attempt,
-    success within the budget, attempts used)."""
-
-    name: str
-    attempt: Callable[[EpisodeStart], tuple[bool, bool, int]]
-    affordances: tuple[str, ...]
-    provenance: dict[str, Any]
-
-
-def non_rl_framework(
-    sim: Any, name: str, run: Path, location_spec: Mapping[str, Any] | None = None
-) -> Framework:
-    """Attempt the argmax of the model's map after the explorations (paper: "a simple motion
-    planning module directly utilizing the affordance model outputs").
-
-    The argmax is taken over the pixels the location map labels as object (the same location
-    source as the RL frameworks': ``location_spec``, default the simulator's regions): the AGN
-    loss supervises the map only at manipulation points, all of them on the object, so off the
-    object the map is unconstrained and its global maximum often sits in an image corner. Where
-    the location map finds no object, the whole map is used.
-    """
-    from vtmodels.rl.rollouts import location_source
-
-    amap = ModelAffordanceMap.from_run(run)
-    spec = dict(location_spec or {"kind": "oracle"})
-    location = location_source(sim, spec)
-    # Only the explorations are needed, not the state: empty maps, F/T touch (always recorded).
-    env = ExplorationEnv(sim, "agn", _empty_location, _empty_affordance)
-
-    def attempt(start: EpisodeStart) -> tuple[bool, bool, int]:
-        env.reset(start)
-        ep = env.episode
-        assert ep is not None
-        m = amap(ep.image, ep.explorations, start.affordance)
-        on_object = np.asarray(location(ep.image, ep.object_name, ep.start.pose)) > 0
-        if on_object.any():
-            m = np.where(on_object, m, -np.inf)
-        ok = env.try_at(map_argmax(m)).success
-        return ok, ok, 1
-
-    affs = tuple(a for a in ENV_AFFORDANCES if amap.answers(a))
-    prov = {
-        "run": str(run),
-        "model": amap.name,
-        "weights_sha256": amap.meta.get("weights_sha256"),
-        **amap.training(),
-        "argmax_over": {"object pixels of": spec},
-    }
-    return Framework(name, attempt, affs, prov)
-
-
-def rl_framework(sim: Any, name: str, run: Path, budget: int) -> Framework:
-    """The DQN's greedy moves from the last exploration, with the state its transitions used."""
-    from vtmodels.rl.dqn_train import load_dqn
-    from vtmodels.rl.rollouts import affordance_source, location_source, stack_observations
-
-    learner, meta = load_dqn(run)
-    tprov = meta["transitions"]
-    state = tprov["state"]
-    prov = tprov.get("provenance", {})
-    model = prov.get("affordance_model")
-    amap = affordance_source(state, None if model is None else model["run"])
-    loc = location_source(sim, prov.get("location", {"kind": "oracle"}))
-    env = ExplorationEnv(sim, state, loc, amap, EnvConfig(budget=budget))
-
-    def attempt(start: EpisodeStart) -> tuple[bool, bool, int]:
-        obs = env.reset(start)
-        first = None
-        while True:
-            action = int(learner.act(stack_observations([obs]))[0])
-            obs, _, terminal, timeout, info = env.step(action)
-            if first is None:
-                first = bool(info["success"])
-            if terminal or timeout:
-                return first, bool(terminal), int(info["p"])
-
-    affs = tuple(
-        a
-        for a in prov.get("affordances", ENV_AFFORDANCES)
-        if a in ENV_AFFORDANCES and (amap is None or amap.answers(a))
-    )
-    out = {
-        "run": str(run),
-        "state": state,
-        "transitions_sha256": tprov.get("sha256"),
-        "affordance_model": model,
-        "location": prov.get("location"),
-    }
-    return Framework(name, attempt, affs, out)
-
-
-# --------------------------------------------------------------------------------------------
 # The evaluation
 
 
@@ -333,7 +242,9 @@ def evaluate_policies(
     for name in NON_RL:
         if name in runs.runs:
             frameworks.append(non_rl_framework(sim, name, runs.runs[name], location))
-    frameworks.sort(key=lambda fw: FRAMEWORKS.index(fw.name))
+    if cfg.references:
+        frameworks += [random_framework(sim), oracle_framework(sim)]
+    frameworks.sort(key=lambda fw: ROWS.index(fw.name))
     possible = [a for a in cfg.affordances if a in ENV_AFFORDANCES]
     jobs: list[tuple[Framework, str, int]] = []
     for fw in frameworks:
@@ -359,19 +270,20 @@ def evaluate_policies(
     for fw, aff, e in jobs:
         t0 = time.perf_counter()
         for j, start in enumerate(starts[(aff, e)]):
-            ok, within, used = fw.attempt(start)
-            per_episode.append(
-                {
-                    "framework": fw.name,
-                    "affordance": aff,
-                    "explorations": e,
-                    "config": start.config_name,
-                    "pose": j % n_poses,
-                    "success": bool(ok),
-                    "success_within_budget": bool(within),
-                    "attempts": used,
-                }
-            )
+            a = fw.attempt(start)
+            row = {
+                "framework": fw.name,
+                "affordance": aff,
+                "explorations": e,
+                "config": start.config_name,
+                "pose": j % n_poses,
+                "success": bool(a.success),
+                "success_within_budget": bool(a.within_budget),
+                "attempts": a.attempts,
+            }
+            if a.start_value is not None:
+                row.update(start_value=a.start_value, greedy_return=a.greedy_return)
+            per_episode.append(row)
             done += 1
             if progress is not None:
                 progress(done, total)
@@ -389,10 +301,13 @@ def evaluate_policies(
 
 
 def success_metrics(
-    per_episode: Sequence[Mapping[str, Any]], order: Sequence[str] = FRAMEWORKS
+    per_episode: Sequence[Mapping[str, Any]], order: Sequence[str] = ROWS
 ) -> list[dict[str, Any]]:
-    """``success_rate`` (and, for RL, ``success_within_budget``) per (framework, affordance,
-    explorations): the mean over attempts, the sd over test configurations (ddof 1)."""
+    """Per (framework, affordance, explorations): ``success_rate`` (and, for RL,
+    ``success_within_budget``), the mean over attempts with its 95 % Wilson interval; for RL,
+    also ``start_value`` (the mean learnt ``V(s_0)``) and ``greedy_return`` (the mean discounted
+    return of the greedy policy from the same starts), with a normal 95 % interval of the mean.
+    ``std`` is the sd over test configurations (ddof 1)."""
     groups: dict[tuple[str, str, int], list[Mapping[str, Any]]] = {}
     for r in per_episode:
         groups.setdefault((r["framework"], r["affordance"], int(r["explorations"])), []).append(r)
@@ -406,32 +321,41 @@ def success_metrics(
         ),
     ):
         metrics = [METRIC_SUCCESS] + ([METRIC_WITHIN_BUDGET] if fw in RL else [])
+        if all(r.get("start_value") is not None for r in rs):
+            metrics += [METRIC_START_VALUE, METRIC_GREEDY_RETURN]
         for metric in metrics:
-            key = "success" if metric == METRIC_SUCCESS else "success_within_budget"
+            key = "success" if metric == METRIC_SUCCESS else metric
+            key = "success_within_budget" if metric == METRIC_WITHIN_BUDGET else key
+            values = np.array([float(r[key]) for r in rs])
             per_config: dict[str, list[float]] = {}
-            for r in rs:
-                per_config.setdefault(r["config"], []).append(float(r[key]))
+            for r, v in zip(rs, values, strict=True):
+                per_config.setdefault(r["config"], []).append(float(v))
             rates = [float(np.mean(v)) for v in per_config.values()]
             std = float(np.std(rates, ddof=1)) if len(rates) > 1 else math.nan
-            successes = int(sum(bool(r[key]) for r in rs))
-            low, high = wilson_interval(successes, len(rs))
-            rows.append(
-                {
-                    "framework": fw,
-                    "affordance": aff,
-                    "explorations": e,
-                    "metric": metric,
-                    "value": float(np.mean([float(r[key]) for r in rs])),
-                    "std": std,
-                    "ddof": 1,
-                    "n": len(rs),
-                    "successes": successes,
-                    "ci_low": low,
-                    "ci_high": high,
-                    "ci": CI_NAME,
-                    "per_config": {c: float(np.mean(v)) for c, v in per_config.items()},
-                }
+            row: dict[str, Any] = {
+                "framework": fw,
+                "affordance": aff,
+                "explorations": e,
+                "metric": metric,
+                "value": float(values.mean()),
+                "std": std,
+                "ddof": 1,
+                "n": len(rs),
+            }
+            if metric in (METRIC_SUCCESS, METRIC_WITHIN_BUDGET):
+                successes = int(values.sum())
+                low, high = wilson_interval(successes, len(rs))
+                row.update(successes=successes, ci=CI_NAME)
+            else:
+                half = 1.96 * float(values.std(ddof=1)) / math.sqrt(len(rs)) if len(rs) > 1 else 0
+                low, high = float(values.mean()) - half, float(values.mean()) + half
+                row["ci"] = CI_MEAN
+            row.update(
+                ci_low=low,
+                ci_high=high,
+                per_config={c: float(np.mean(v)) for c, v in per_config.items()},
             )
+            rows.append(row)
     return rows
 
 
@@ -441,9 +365,11 @@ def success_metrics(
 
 def leaderboard_rows(results: Mapping[str, Any], include_reported: bool = False) -> Any:
     """Leaderboard rows (the columns of :mod:`vtmodels.leaderboard`) for the ``success_rate``
-    metrics: ``model`` = framework, ``k`` = explorations, ``setting`` = the fold's setting;
-    ``fold_0`` carries the value (one fold), ``std`` the sd over test configurations. With
-    ``include_reported``, the paper's Table IV rows (``source = "paper"``) are added."""
+    metrics of every row (the reference rows ``random`` and ``oracle`` included) and the RL
+    frameworks' ``start_value`` and ``greedy_return``: ``model`` = framework, ``k`` =
+    explorations, ``setting`` = the fold's setting; ``fold_0`` carries the value (one fold),
+    ``std`` the sd over test configurations. With ``include_reported``, the paper's Table IV
+    rows (``source = "paper"``) are added."""
     import pandas as pd
 
     from vtmodels.leaderboard import COLUMNS, EXTRA_COLUMNS, N_FOLD_COLUMNS, paper_dataset
@@ -451,8 +377,13 @@ def leaderboard_rows(results: Mapping[str, Any], include_reported: bool = False)
     info = results.get("run", {})
     rows = []
     for m in results["metrics"]:
-        if m["metric"] != METRIC_SUCCESS:
+        if m["metric"] not in (METRIC_SUCCESS, METRIC_START_VALUE, METRIC_GREEDY_RETURN):
             continue
+        if m["metric"] == METRIC_SUCCESS:
+            low, high = 100 * m["ci_low"], 100 * m["ci_high"]
+            display = f"{100 * m['value']:.1f} % [{low:.1f}, {high:.1f}]"
+        else:
+            display = f"{m['value']:.3f} [{m['ci_low']:.3f}, {m['ci_high']:.3f}]"
         row: dict[str, Any] = dict.fromkeys((*COLUMNS, *EXTRA_COLUMNS), None)
         row.update(
             model=m["framework"],
@@ -461,12 +392,12 @@ def leaderboard_rows(results: Mapping[str, Any], include_reported: bool = False)
             setting=info.get("setting"),
             affordance=m["affordance"],
             k=m["explorations"],
-            metric=METRIC_SUCCESS,
+            metric=m["metric"],
             mean=m["value"],
             std=m["std"],
             ddof=m["ddof"],
             n_folds=1,
-            display=f"{100 * m['value']:.1f} % [{100 * m['ci_low']:.1f}, {100 * m['ci_high']:.1f}]",
+            display=display,
             ci_low=m["ci_low"],
             ci_high=m["ci_high"],
             seed=results["config"]["seed"],
@@ -485,7 +416,7 @@ def leaderboard_rows(results: Mapping[str, Any], include_reported: bool = False)
             n_episodes=m["n"],
             n_folds_split=info.get("n_folds"),
             budget=info.get("budget"),
-            reference="",
+            reference=_row_note(results.get("frameworks", {}).get(m["framework"], {})),
         )
         for i in range(N_FOLD_COLUMNS):
             row[f"fold_{i}"] = m["value"] if i == info.get("fold", 0) else math.nan
@@ -519,6 +450,23 @@ def leaderboard_rows(results: Mapping[str, Any], include_reported: bool = False)
     ):  # budget: attempts
         df[col] = pd.to_numeric(df[col]).astype("Int64")  # counts stay integers beside NaN
     return df
+
+
+def _row_note(provenance: Mapping[str, Any]) -> str:
+    """The ``reference`` column of one of our rows: what a reference row is, or the learner and
+    the behaviour policy of an RL framework (``cql alpha=1; eps-greedy eps=0.3``)."""
+    if provenance.get("reference"):
+        return str(provenance["reference"])
+    learner, behaviour = provenance.get("learner"), provenance.get("behaviour") or {}
+    if not learner:
+        return ""
+    parts = [str(learner.get("algo"))]
+    if learner.get("cql_alpha") is not None:
+        parts[0] += f" alpha={learner['cql_alpha']:g}"
+    if behaviour.get("policy"):
+        eps = behaviour.get("epsilon")
+        parts.append(str(behaviour["policy"]) + ("" if eps is None else f" eps={eps:g}"))
+    return "; ".join(parts)
 
 
 def write_policy_results(
@@ -616,8 +564,11 @@ def eval_policy(
 
 __all__ = [
     "FRAMEWORKS",
+    "METRIC_GREEDY_RETURN",
+    "METRIC_START_VALUE",
     "METRIC_SUCCESS",
     "REPORTED_TABLE_IV",
+    "ROWS",
     "PolicyEvalConfig",
     "PolicyRuns",
     "eval_policy",

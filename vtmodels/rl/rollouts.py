@@ -57,15 +57,29 @@ class RandomPolicy:
 
 
 class MapGreedyPolicy:
-    """Moves to the landing point with the highest affordance-map value (the location map's
-    foreground for state ``t``, which has no affordance map); ties are broken at random."""
+    """Moves to the landing point with the highest affordance-map value among those on the
+    object (the location map's foreground; all of them where none is); ties are broken at
+    random. The map is the observation's, else ``map_fn()``'s (a map the state does not carry,
+    such as an AGN-T map guiding the log of state ``t``), else the location foreground."""
 
     name = "map-greedy"
 
+    def __init__(self, map_fn: Callable[[], np.ndarray] | None = None) -> None:
+        self.map_fn = map_fn
+
     def __call__(self, obs: Mapping[str, np.ndarray], rng: np.random.Generator) -> int:
         points = landing_points(obs["position"])
-        amap = obs["affordance_map"] if "affordance_map" in obs else (obs["location_map"] > 0)
+        on_object = obs["location_map"] > 0
+        if "affordance_map" in obs:
+            amap = obs["affordance_map"]
+        elif self.map_fn is not None:
+            amap = self.map_fn()
+        else:
+            amap = on_object
         values = map_value_at(np.asarray(amap, dtype=np.float64), points)
+        landed = map_value_at(np.asarray(on_object), points).astype(bool)
+        if landed.any():
+            values = np.where(landed, values, -np.inf)
         best = np.flatnonzero(values >= values.max() - 1e-9)
         return int(rng.choice(best))
 
@@ -276,7 +290,9 @@ class TransitionsConfig:
     ``affordances`` (default: grasp, and push_translate where the data has pushes) and every
     number of random explorations in ``n_explorations``; at most ``budget`` attempts per episode.
     ``policy``: ``random``, or ``eps-greedy`` (uniform with probability ``epsilon``, else the
-    greedy action of ``dqn_run`` when given, else :class:`MapGreedyPolicy`)."""
+    greedy action of ``dqn_run`` when given, else :class:`MapGreedyPolicy` over the state's map
+    or, for state ``t``, the map of ``behaviour_model`` when given). The file's ``epsilon``
+    attribute is ``epsilon`` for eps-greedy and 1.0 for random (a uniform action every step)."""
 
     state: str = "agn-t"
     policy: str = "random"
@@ -311,15 +327,18 @@ def log_transitions(
     location_model: str | os.PathLike[str] | None = None,
     location_grid_px: int = 4,
     dqn_run: str | os.PathLike[str] | None = None,
+    behaviour_model: str | os.PathLike[str] | None = None,
     splits: str | os.PathLike[str] | None = None,
     fold: int = 0,
     setting: str = "seen",
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Roll a behaviour policy in the simulator of a ``vt simulate`` dataset and write the
-    transitions file ``out`` (see the module docstring). Returns ``out``."""
+    transitions file ``out`` (see the module docstring). Returns ``out``.
+    ``behaviour_model``: for eps-greedy in state ``t``, an affordance run (``vt train agn``)
+    whose map the greedy moves follow though the state does not show it."""
     from vtdata.store import file_sha256, load_dataset
-    from vtmodels.rl.explore_env import ENV_AFFORDANCES
+    from vtmodels.rl.explore_env import ENV_AFFORDANCES, ModelAffordanceMap
 
     if cfg.state not in STATES:
         raise VtError(f"--state {cfg.state!r} is not one of {', '.join(STATES)}")
@@ -349,11 +368,31 @@ def log_transitions(
         EnvConfig(n_explorations=min(cfg.n_explorations), budget=cfg.budget),
     )
     policy: BehaviourPolicy
+    guide = None
+    if behaviour_model is not None:
+        if cfg.state != "t" or cfg.policy != "eps-greedy" or dqn_run is not None:
+            raise VtError(
+                "--behaviour-model guides eps-greedy in state t only (states agn and agn-t"
+                " follow their own map; --dqn follows the DQN)"
+            )
+        guide = ModelAffordanceMap.from_run(behaviour_model)
+        if any(not guide.answers(a) for a in affordances):
+            raise VtError(f"{behaviour_model}: model {guide.name!r} does not answer {affordances}")
     if cfg.policy == "random":
         policy = RandomPolicy()
+    elif dqn_run is not None:
+        policy = EpsilonGreedyPolicy(dqn_greedy(dqn_run), cfg.epsilon)
     else:
-        greedy = dqn_greedy(dqn_run) if dqn_run is not None else MapGreedyPolicy()
-        policy = EpsilonGreedyPolicy(greedy, cfg.epsilon)
+        map_fn = None
+        if guide is not None:
+            model = guide
+
+            def map_fn() -> np.ndarray:
+                ep = env.episode
+                assert ep is not None
+                return np.asarray(model(ep.image, ep.explorations, ep.start.affordance))
+
+        policy = EpsilonGreedyPolicy(MapGreedyPolicy(map_fn), cfg.epsilon)
     starts = episode_starts(
         sim.config_names,
         lambda rng: sim.sample_pose(rng),
@@ -380,6 +419,13 @@ def log_transitions(
         },
         "location": spec,
         "dqn_run": None if dqn_run is None else str(Path(dqn_run).resolve()),
+        "behaviour_model": None
+        if guide is None
+        else {
+            "run": str(Path(str(behaviour_model)).resolve()),
+            "model": guide.name,
+            "weights_sha256": guide.meta.get("weights_sha256"),
+        },
         "split": held.to_dict(),
         "env": {
             "budget": cfg.budget,
@@ -395,6 +441,7 @@ def log_transitions(
         config_names=sim.config_names,
         test_configs=held.test_configs,
         policy=policy.name,
+        epsilon=1.0 if cfg.policy == "random" else cfg.epsilon,
         n_location_classes=N_REGIONS,
         provenance=provenance,
     )

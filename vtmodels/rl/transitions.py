@@ -29,7 +29,8 @@ Observation keys: ``affordance_map`` uint8 [N, 88, 88] (map x 255; absent for st
 [N, 2] px, ``touch`` float32 [N, D] (D = 96 tactile temporal differences, or 6 F/T for state
 ``agn``), ``affordance`` float32 [N, 4] one-hot over schema.AFFORDANCES.
 
-Root attributes: ``vt_transitions``, ``state``, ``policy``, ``n_location_classes``,
+Root attributes: ``vt_transitions``, ``state``, ``policy``, ``epsilon`` (the behaviour's share
+of uniform actions: 1.0 for ``random``; absent in files written before it), ``n_location_classes``,
 ``observation_keys`` (JSON list, the order of d3rlpy's tuple observation), ``directions``,
 ``step_sizes_px`` and ``provenance`` (JSON).
 
@@ -148,8 +149,10 @@ def write_transitions(
     policy: str,
     n_location_classes: int,
     provenance: Mapping[str, Any],
+    epsilon: float | None = None,
 ) -> Path:
-    """Write ``log`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+    """Write ``log`` to ``path`` atomically (temporary file in the same folder, then rename).
+    ``epsilon``: the behaviour's share of uniform actions (1.0 for random), an attribute."""
     path = Path(path)
     if log.n_rows == 0:
         raise VtError(f"{path}: no transitions to write")
@@ -167,6 +170,8 @@ def write_transitions(
         h.attrs["vt_transitions"] = FORMAT_VERSION
         h.attrs["state"] = log.state
         h.attrs["policy"] = policy
+        if epsilon is not None:
+            h.attrs["epsilon"] = float(epsilon)
         h.attrs["n_location_classes"] = int(n_location_classes)
         h.attrs["observation_keys"] = json.dumps(list(spec))
         h.attrs["directions"] = json.dumps(list(DIRECTIONS))
@@ -302,6 +307,7 @@ class Transitions:
             "sha256": self.sha256,
             "state": self.state,
             "policy": self.policy,
+            "epsilon": None if "epsilon" not in self.attrs else float(self.attrs["epsilon"]),
             "n_rows": self.n_rows,
             "n_train_episodes": int(self.masks["train"].size),
             "n_test_episodes": int(self.masks["test"].size),
