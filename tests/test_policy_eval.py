@@ -334,8 +334,8 @@ def test_eval_policy_end_to_end(tmp_path: Path) -> None:
             & (per["affordance"] == m["affordance"])
             & (per["explorations"] == m["explorations"])
         ]
-        col = {"success_rate": "success", "success_within_budget": "success_within_budget"}
-        col = col.get(m["metric"], m["metric"])
+        names = {"success_rate": "success", "success_within_budget": "success_within_budget"}
+        col = names.get(m["metric"], m["metric"])
         assert m["value"] == pytest.approx(g[col].mean())
         if m["metric"] in ("success_rate", "success_within_budget"):
             # the 95 % Wilson interval, as scipy computes it
