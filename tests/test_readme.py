@@ -42,9 +42,9 @@ QUICK_SCALE = "0.05"  # `vt simulate` runs at this --scale in the test
 def _usage_error() -> type[Exception]:
     """click's UsageError: from the click that typer carries (typer >= 0.2x) or from click."""
     try:
-        return importlib.import_module("typer._click.exceptions").UsageError  # type: ignore[no-any-return]
+        return importlib.import_module("typer._click.exceptions").UsageError
     except ModuleNotFoundError:
-        return importlib.import_module("click.exceptions").UsageError  # type: ignore[no-any-return]
+        return importlib.import_module("click.exceptions").UsageError
 
 
 UsageError = _usage_error()
