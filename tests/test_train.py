@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from tests.test_models import one_torch_thread
 from vtdata.errors import VtError
 from vtdata.fewshot.episodes import EpisodeDataset, episode_loader
 from vtdata.fewshot.touch import TouchStats
+from vtdata.protocol import suction
 from vtdata.sim import simulate
 from vtdata.splits import Splits, make_splits, splits_from_dict
 from vtdata.store import Dataset, affordance_labels, write_dataset
@@ -101,6 +103,19 @@ def test_recipe_fields_apply_where_the_model_has_them() -> None:
     assert paper.norm == "none"
     _, base, _ = resolve_model(tiny_cfg(model="baseline", recipe="narrow", affordances=("grasp",)))
     assert not hasattr(base, "label_all_maps") and base.table_weight == 1.0
+
+
+def test_the_grasp_rule_follows_the_gripper_of_the_data() -> None:
+    """Two fingers turn a grasp on the lever arm about the closing axis; a suction cup on the
+    mass's distance from the cup (DESIGN 5). The simulator's profiles say which they use."""
+    fingers = simulate("sim-vtgp", seed=0, scale=0.02)
+    cup = simulate("sim-ycbusr", seed=0, scale=0.02)
+    assert not suction(fingers) and suction(cup)
+    assert suction(types.SimpleNamespace(source="ycbusr", provenance={}))
+    assert resolve_model(tiny_cfg(), ds=fingers)[1].grasp_rule == "axis"
+    assert resolve_model(tiny_cfg(), ds=cup)[1].grasp_rule == "distance"
+    chosen = tiny_cfg(model_overrides=(("grasp_rule", "axis"),))
+    assert resolve_model(chosen, ds=cup)[1].grasp_rule == "axis"  # a chosen rule stays
 
 
 def test_every_recipe_field_is_a_field_of_some_model() -> None:

@@ -41,6 +41,17 @@ def closing_axis(ds: Any) -> float | None:
     return float(axis) if isinstance(axis, int | float) and math.isfinite(axis) else None
 
 
+def suction(ds: Any) -> bool:
+    """Whether the dataset's grasps are a suction cup's (a YCBUSR release, or a simulated
+    profile with a cup): the grasp then turns on the mass's distance from the cup, not on its
+    lever arm about a closing axis."""
+    if getattr(ds, "source", None) == "ycbusr":
+        return True
+    prov = getattr(ds, "provenance", None) or {}
+    params = prov.get("parameters") if isinstance(prov, dict) else None
+    return isinstance(params, dict) and isinstance(params.get("suction"), dict)
+
+
 def describe(ds: Any) -> str:
     """One line for ``vt info`` and the data cards."""
     axis = closing_axis(ds)

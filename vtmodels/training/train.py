@@ -54,6 +54,7 @@ from vtdata import __version__
 from vtdata.errors import VtError
 from vtdata.fewshot.episodes import EpisodeDataset, episode_loader, make_eval_episodes
 from vtdata.fewshot.touch import TouchStats
+from vtdata.protocol import suction
 from vtdata.splits import Splits, load_splits, make_splits, splits_from_dict, write_splits
 from vtdata.store import Dataset, file_sha256, load_dataset
 from vtmodels.nets.map_loss import table_margin
@@ -95,9 +96,13 @@ def _distributed(device: str) -> tuple[int, int, torch.device, bool]:
 
 
 def resolve_model(
-    cfg: TrainConfig, seed: int | None = None
+    cfg: TrainConfig, seed: int | None = None, ds: Dataset | None = None
 ) -> tuple[str, ModelConfig, AffordanceModel]:
     """(canonical name, config, freshly initialised model) for ``cfg``.
+
+    With ``ds``, a registered AGN whose grasp rule reads the closing axis reads the distance
+    from the mass instead on a suction dataset (:func:`vtdata.protocol.suction`), unless
+    ``cfg.model_overrides`` sets ``grasp_rule``.
 
     The config is the registered one (at its tiny size with ``cfg.tiny``), then the recipe's
     model fields that the model has (but not those ``tiny()`` sets, for a tiny model), then
@@ -110,6 +115,13 @@ def resolve_model(
     overrides = dict(cfg.model_overrides)
     if cfg.modality is not None:
         overrides["modality"] = cfg.modality
+    if (
+        ds is not None
+        and getattr(config, "grasp_rule", None) == "axis"
+        and "grasp_rule" not in overrides
+        and suction(ds)
+    ):
+        overrides["grasp_rule"] = "distance"
     if hasattr(config, "affordance") and cfg.affordances is not None:
         if len(cfg.affordances) != 1:
             raise VtError(
@@ -206,7 +218,7 @@ def _train(
     splits.check_dataset(ds)
     train_index = splits.sample_index(ds, cfg.setting, cfg.fold, "train")
     test_index = splits.sample_index(ds, cfg.setting, cfg.fold, "test")
-    name, config, model = resolve_model(cfg)
+    name, config, model = resolve_model(cfg, ds=ds)
     affordances = _affordances(model, cfg, ds)
     stats = TouchStats.fit(ds, train_index, config.modality)
     train_set = EpisodeDataset(
