@@ -112,10 +112,16 @@ def test_the_grasp_rule_follows_the_gripper_of_the_data() -> None:
     cup = simulate("sim-ycbusr", seed=0, scale=0.02)
     assert not suction(fingers) and suction(cup)
     assert suction(types.SimpleNamespace(source="ycbusr", provenance={}))
-    assert resolve_model(tiny_cfg(), ds=fingers)[1].grasp_rule == "axis"
-    assert resolve_model(tiny_cfg(), ds=cup)[1].grasp_rule == "distance"
+
+    def rule(cfg: TrainConfig, ds: Dataset) -> str:
+        config = resolve_model(cfg, ds=ds)[1]
+        assert isinstance(config, AGNConfig)
+        return config.grasp_rule
+
+    assert rule(tiny_cfg(), fingers) == "axis"
+    assert rule(tiny_cfg(), cup) == "distance"
     chosen = tiny_cfg(model_overrides=(("grasp_rule", "axis"),))
-    assert resolve_model(chosen, ds=cup)[1].grasp_rule == "axis"  # a chosen rule stays
+    assert rule(chosen, cup) == "axis"  # a chosen rule stays
 
 
 def test_every_recipe_field_is_a_field_of_some_model() -> None:
