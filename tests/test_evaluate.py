@@ -362,10 +362,17 @@ def test_parallel_jobs_give_the_same_figures(data_file: Path, tmp_path: Path) ->
     assert [p.name for p in one.results] == [p.name for p in two.results]
     for a, b in zip(one.results, two.results, strict=True):
         ra, rb = load_result(a), load_result(b)
-        # one torch thread per process instead of two: sums may differ in the last float bits
+        # one torch thread per process instead of two: sums may differ in the last float bits,
+        # and training carries them into the weights. The registered pathway's rule term, read
+        # at every pixel through the mass estimate, moves the scores by up to 6e-5 so (measured
+        # on this test); the AUROC figures agree to the same precision.
         sa = np.array([e["score"] for e in ra["per_episode"]])
         sb = np.array([e["score"] for e in rb["per_episode"]])
-        assert np.abs(sa - sb).max() < 1e-5
+        assert np.abs(sa - sb).max() < 1e-4
+        fa = {(m["affordance"], m["k"]): m["value"] for m in ra["metrics"]}
+        fb = {(m["affordance"], m["k"]): m["value"] for m in rb["metrics"]}
+        assert fa.keys() == fb.keys()
+        assert all(abs(fa[key] - fb[key]) < 1e-4 for key in fa)
         assert [e["label"] for e in ra["per_episode"]] == [e["label"] for e in rb["per_episode"]]
 
 
