@@ -38,7 +38,9 @@ class _NoHead(torch.nn.Module):
         return torch.zeros(x.shape[0], 3, *x.shape[2:], dtype=x.dtype, device=x.device)
 
 
-def _score(run: Path, ds, splits, ks: list[int], *, head: bool, recorded: bool) -> dict:
+def _score(
+    run: Path, ds, splits, place: tuple[int, str], ks: list[int], *, head: bool, recorded: bool
+) -> dict:
     load = scoring.load_checkpoint
     forward = mass_belief.MassBelief.forward
     pairs = mass_belief.face_normal_pairs
@@ -68,10 +70,7 @@ def _score(run: Path, ds, splits, ks: list[int], *, head: bool, recorded: bool) 
     if recorded:
         mass_belief.MassBelief.forward = forward_with_angle
     try:
-        meta_fold = scoring.load_checkpoint(run)[1]
-        result = scoring.score_run(
-            run, ds, splits, int(meta_fold["fold"]), str(meta_fold["setting"]), ks
-        )
+        result = scoring.score_run(run, ds, splits, *place, ks)
     finally:
         scoring.load_checkpoint = load
         mass_belief.MassBelief.forward = forward
@@ -100,10 +99,12 @@ def main() -> None:
     ds = load_dataset(args.data)
     splits = load_splits(args.splits, ds)
     ks = [int(k) for k in args.k.split(",")]
+    meta = scoring.load_checkpoint(args.run)[1]
+    place = (int(meta["fold"]), str(meta["setting"]))
     rows = {
-        "model": _score(args.run, ds, splits, ks, head=True, recorded=False),
-        "rule": _score(args.run, ds, splits, ks, head=False, recorded=False),
-        "rule, recorded angle": _score(args.run, ds, splits, ks, head=False, recorded=True),
+        "model": _score(args.run, ds, splits, place, ks, head=True, recorded=False),
+        "rule": _score(args.run, ds, splits, place, ks, head=False, recorded=False),
+        "rule, recorded angle": _score(args.run, ds, splits, place, ks, head=False, recorded=True),
     }
     wrong, n = normal_errors(ds)
     print(f"face normal more than 0.5 rad off the recorded push direction: {wrong} of {n} pushes")

@@ -19,14 +19,13 @@ physics does (DESIGN section 7; Push-Net's centre-of-mass estimate, Li, Hsu and 
        e(x) = sum_r w_r [ beta * vote(outcome, tau_r(x)) + sum_j c_j(z) phi_j(tau_r(x)) ]
 
    ``vote`` is the support-reading rule's (:mod:`vtmodels.evaluation.support_rule`): a push
-   that turned cw
-   says ``tau > 0``, ccw ``tau < 0``, translate ``|tau| <= 2.5 px``, a stable grasp ``|tau| <= 5
-   px`` from its closing axis; ``beta`` is learned (from 2). ``phi_j`` are fixed functions of
-   the moment arm (``tanh(tau / s)`` and ``tanh(|tau| / s)``, ``s`` = 2, 6, 16 px, and ``tau /
-   16 px`` and its square) and their
-   coefficients ``c(z)`` an MLP of the support's outcome and its touch embedding ``z`` (the
-   AGN's touch MLP): how far from its line a push's torque says the mass lies. The last layer
-   starts near zero, so an untrained pathway is the rule.
+   that turned cw says ``tau > 0``, ccw ``tau < 0``, translate ``|tau| <= 2.5 px``, a stable
+   grasp ``|tau| <= 5 px`` from its closing axis; ``beta`` is learned (from 2). ``phi_j`` are
+   fixed functions of the moment arm (``tanh(tau / s)`` and ``tanh(|tau| / s)``, ``s`` = 2, 6,
+   16 px, and ``tau / 16 px`` and its square) and their coefficients ``c(z)`` an MLP of the
+   support's outcome and its touch embedding ``z`` (the AGN's touch MLP): how far from its line
+   a push's torque says the mass lies. The last layer starts near zero, so an untrained pathway
+   is the rule.
 3. **Belief.** ``b = softmax_x(sum_supports valid * e(x) + log o(x))`` over the query's object
    cells ``o``, and the mass estimate ``m = sum_x b(x) x``. With no supports (k = 0) ``b`` is
    uniform over the object and ``m`` its centroid ``c``.
@@ -182,9 +181,7 @@ def face_normals(masks: torch.Tensor) -> torch.Tensor:
     one. On sim-vtgp's pushes this is the recorded push direction to within 0.1 rad at 98 % of
     the points; the rest, at corners, are a quarter turn off (:func:`face_normal_pairs`).
     """
-    alpha, psi = _gradient_angles(masks)
-    quarter = torch.round((alpha - psi[:, None, None]) / (math.pi / 2))
-    return (psi[:, None, None] + quarter * (math.pi / 2)).float()
+    return face_normal_pairs(masks).nearest
 
 
 def face_normal_pairs(masks: torch.Tensor) -> FaceNormals:
@@ -334,14 +331,15 @@ class MassBelief(nn.Module):
         """Step 5 at the image's own pixels, where the map is read: ``alpha_a r_a`` (B, 4, H,
         W) about the mass estimate (B, 2) px, along the face normals (B, H, W each), on the pixels
         within :data:`NEAR_PX` of the object (B, H, W)."""
-        xs = torch.arange(query_object.shape[-1], dtype=torch.float32, device=mass.device)
-        about = geometry_channels(mass, normals, xs)  # (B, 6, H, W)
-        tau, size = about[:, 0], about[:, 1]
-        distance = torch.hypot(about[:, 2], about[:, 3])
+        size = query_object.shape[-1]
+        about = geometry_channels(mass, normals, grid_centres(size, size, mass.device))
+        tau, arm = about[:, 0], about[:, 1]  # (B, H, W) each
         if self.grasp_rule == "axis":  # the closing axis is the query's angle on grasp episodes
             closing = batch["query_angle"].float()[:, None, None]
             distance = moment_arm(about[:, 2], about[:, 3], closing).abs()
-        rule = torch.stack([-distance, -size, tau, -tau], 1)  # (B, 4, H, W)
+        else:
+            distance = torch.hypot(about[:, 2], about[:, 3])
+        rule = torch.stack([-distance, -arm, tau, -tau], 1)  # (B, 4, H, W)
         near = F.max_pool2d(query_object[:, None], 2 * NEAR_PX + 1, 1, NEAR_PX) > 0
         return rule * near.float() * self.rule_weight[None, :, None, None]
 
