@@ -164,8 +164,8 @@ def test_directions_and_step_sizes() -> None:
     for name, (dx, dy) in {"left": (-6, 0), "right": (6, 0), "up": (0, -6), "down": (0, 6)}.items():
         q = move(p, joint_index(DIRECTIONS.index(name), 1))  # step 1 = 6 px
         np.testing.assert_allclose(q, [40 + dx, 40 + dy])
-    q = move(p, joint_index(DIRECTIONS.index("right-down"), 4))  # 15 px along the diagonal
-    np.testing.assert_allclose(q, [40 + 15 / np.sqrt(2), 40 + 15 / np.sqrt(2)], atol=1e-5)
+    q = move(p, joint_index(DIRECTIONS.index("right-down"), 4))  # 30 px along the diagonal
+    np.testing.assert_allclose(q, [40 + 30 / np.sqrt(2), 40 + 30 / np.sqrt(2)], atol=1e-5)
 
 
 # --------------------------------------------------------------------------------------------
@@ -186,7 +186,7 @@ def test_checkpoint_round_trip_and_bad_checkpoint(tmp_path: Path) -> None:
     obs = data.batch(np.arange(5))["observations"]
     again, _ = load_dqn(run)
     assert torch.equal(learner.branch_q(obs).joint(), again.branch_q(obs).joint())
-    meta["config"]["channels"] = [8, 8, 8]
+    meta["config"]["hidden_dim"] = 8  # the weights are for another width
     (run / "checkpoint.json").write_text(json.dumps(meta))
     with pytest.raises(VtError, match="do not match"):
         load_dqn(run)

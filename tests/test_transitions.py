@@ -157,11 +157,11 @@ def test_move_and_reward_in_the_environment() -> None:
     assert "affordance_map" not in obs
     # Location map = cell + 1 (0 background): the start lies in cell 1 -> label 2.
     assert obs["location_map"][44, 38] == 2 and obs["location_map"][0, 0] == 0
-    right, step_15 = 1, 4  # "right" by 15 px: x 38 -> 53, still cell 2 (columns 44..53)
-    obs, r, terminal, timeout, info = env.step(joint_index(right, step_15))
-    assert info["point"].tolist() == [53.0, 44.0] and info["p"] == 1
+    right, step_12 = 1, 2  # "right" by 12 px: x 38 -> 50, still cell 2 (columns 44..53)
+    obs, r, terminal, timeout, info = env.step(joint_index(right, step_12))
+    assert info["point"].tolist() == [50.0, 44.0] and info["p"] == 1
     assert (r, terminal, timeout) == (0.0, False, False)
-    obs, r, terminal, timeout, info = env.step(joint_index(right, 1))  # x 53 -> 59, cell 3
+    obs, r, terminal, timeout, info = env.step(joint_index(right, 1))  # x 50 -> 56, cell 3
     assert terminal and not timeout and info["p"] == 2
     assert r == pytest.approx(1 + 1 / (1 + np.exp(2)))
     with pytest.raises(VtError, match="ended"):
@@ -190,7 +190,7 @@ def test_timeout_after_budget_and_tactile_differences() -> None:
 
 def test_move_stays_inside_the_image() -> None:
     corner = np.array([1.0, 1.0], dtype=np.float32)
-    assert move(corner, joint_index(4, 4)).tolist() == [0.0, 0.0]  # left-up by 15 px, clipped
+    assert move(corner, joint_index(4, 4)).tolist() == [0.0, 0.0]  # left-up by 30 px, clipped
     assert move(np.array([86.0, 40.0]), joint_index(1, 4)).tolist() == [87.0, 40.0]
 
 
@@ -319,13 +319,14 @@ def test_map_greedy_policy_follows_the_map() -> None:
     }
     a = MapGreedyPolicy()(obs, np.random.default_rng(0))
     d, m = divmod(a, 5)
-    assert (d, m) == (1, 4)  # right by 15 px reaches the highest column
+    assert (d, m) == (1, 4)  # right by 30 px reaches the highest column
     assert 0 <= RandomPolicy()(obs, np.random.default_rng(0)) < N_ACTIONS
-    # With an object that ends at column 49, the best landing point on it is right by 9 px.
-    obs["location_map"][:, :50] = 1
-    assert divmod(MapGreedyPolicy()(obs, np.random.default_rng(0)), 5) == (1, 2)
+    # With an object that ends at column 46, the best landing point on it is right by 6 px
+    # (right by 12 px lands at 52, a diagonal 12 px move at 48.5, both off the object).
+    obs["location_map"][:, :47] = 1
+    assert divmod(MapGreedyPolicy()(obs, np.random.default_rng(0)), 5) == (1, 1)
     # State t has no map in its observation: a map from outside guides it (here falling to
-    # the right, so the move is left by 15 px, still on the object).
+    # the right, so the move is left by 30 px, still on the object).
     del obs["affordance_map"]
     falling = np.tile(np.arange(88, 0, -1, dtype=np.float64), (88, 1))
     assert divmod(MapGreedyPolicy(lambda: falling)(obs, np.random.default_rng(0)), 5) == (0, 4)

@@ -1,4 +1,4 @@
-"""Offline DQN with a three-branch Q network (paper section III-B, eq. 3-5).
+"""Offline DQN with a three-branch Q network (paper section III-B, eq. 3-5), and a landing branch.
 
 The network scores the joint action ``a = (a_md, a_ms)`` (moving direction x moving step size) as
 
@@ -31,6 +31,30 @@ Guez and Silver 2016):
 episode cut off by the exploration budget (``timeouts``) still bootstraps from ``s'``, because the
 state does not contain the remaining budget (Pardo et al. 2018, "Time limits in RL").
 
+The paper's network is ``DQNConfig()`` as it stands. What ``vt train dqn`` builds by default
+(:meth:`vtmodels.rl.transitions.Transitions.dqn_config`) differs in five ways, each a field:
+
+* ``landing_branch``: a fourth, joint term ``Q_land(s, a)``, scored by a small MLP (plus a linear
+  term) from what the action's landing point shows: the map's value there, whether it is on the
+  object, its distance to the object's centroid (:func:`landing_features`), with a context from
+  the shared features; centred over the 40 actions. The three branches are additive in
+  direction and step, so they cannot say "12 px to the right, but 30 px up"; the landing term
+  can, and the joint max and argmax are then taken over the 40 joint values.
+  ``map_prior`` starts its linear term at the map's ranking (the untrained greedy move is the
+  best landing point by the map).
+* ``map_encoder = "landing"``: the maps reach the network only through the landing features
+  (their mean and maximum over the actions feed the shared features) instead of the CNN, whose
+  updates cost about 17 times as much on a CPU (``docs/benchmark.md``, the planner).
+* ``touch_input`` off for the states with a map (AGN+RL, AGN-T+RL): the AGN has already read the
+  explorations' touch; the raw tactile values let the network tell the training configurations
+  apart, and with them its TD error on held-out configurations grew 15-fold in 1000 updates
+  (the state T+RL keeps them: they are all it knows of the mass).
+* ``horizon``: time-aware values over the logged budget of attempts. The state carries the
+  attempts made, and the budget's last attempt ends the episode, so ``Q(s_0, a)`` estimates the
+  return of the budget the policy is scored with.
+* ``bounded``: ``Q = cap(s) * sigmoid(sum of the branches)`` with ``cap`` the reward of a success at
+  the next attempt (eq. 5), the most any return from ``s`` can be; the argmax is unchanged.
+
 The reward (paper eq. 5) and the action space live in :mod:`vtmodels.rl.explore_env`; the logged
 transitions in :mod:`vtmodels.rl.transitions`. Training (:mod:`vtmodels.rl.dqn_train`) uses only
 the logged file (offline).
@@ -48,9 +72,16 @@ from torch import nn
 
 from vtdata import schema as S
 from vtdata.errors import VtError
-from vtmodels.rl.explore_env import N_DIRECTIONS, N_STEP_SIZES, joint_index
+from vtmodels.rl.explore_env import (
+    DIRECTION_VECTORS,
+    N_DIRECTIONS,
+    N_STEP_SIZES,
+    STEP_SIZES_PX,
+    joint_index,
+)
 
 MODEL_NAME = "dqn"
+MAP_ENCODERS = ("cnn", "landing")
 POSITION_RADIUS_PX = S.MASK_RADIUS_PX  # the agent's location is drawn like an exploration disk
 
 
@@ -72,6 +103,22 @@ class DQNConfig:
     then lands at the same offset from the centre in every state, which a small CNN learns far
     faster than relating a position disk to a map; the last plane then marks which pixels lie
     inside the image instead of the position disk. ``False``: the maps as they are.
+    ``landing_branch``: a fourth term ``Q_land(s, a)`` scored from what each joint action's
+    landing point shows (module docstring); ``False`` is the paper's three branches exactly.
+    ``map_encoder``: ``cnn`` (the paper's: the three conv layers over the maps) or ``landing``
+    (the maps are read only at the 40 landing points: an MLP over the mean and the maximum of
+    each landing feature over the actions; needs ``landing_branch``).
+    ``touch_input``: the touch vector is part of the network's input (``False``: it is left out,
+    for states whose affordance map has already read the explorations' touch).
+    ``bounded``: every value lies between 0 and the reward of a success at the next attempt
+    (``1 + 1/(1 + e^(p+1))`` after p attempts, eq. 5; with no time in the state, the first
+    attempt's), the most any return from that state can be: ``Q = cap * sigmoid(sum)``.
+    ``map_prior``: the landing branch's linear term starts out ranking the landing points by the
+    map (on the object, higher map value, nearer the centroid), so the untrained greedy move is
+    the map's best landing point and training refines it.
+    ``horizon``: the attempt budget the value is over (time-aware, the state then carries the
+    attempts made, and the last attempt of the budget ends the episode); ``None``: no time in
+    the state, a timeout bootstraps (infinite horizon).
     """
 
     has_affordance_map: bool = True
@@ -84,6 +131,12 @@ class DQNConfig:
     egocentric: bool = True
     n_directions: int = N_DIRECTIONS
     n_steps: int = N_STEP_SIZES
+    landing_branch: bool = False
+    horizon: int | None = None
+    map_encoder: str = "cnn"
+    touch_input: bool = True
+    bounded: bool = False
+    map_prior: bool = False
 
     @property
     def n_map_channels(self) -> int:
@@ -92,8 +145,16 @@ class DQNConfig:
 
     @property
     def vector_dim(self) -> int:
-        """Touch vector + normalised position (2) + affordance one-hot (4)."""
-        return self.touch_dim + 2 + len(S.AFFORDANCES)
+        """Touch vector (if ``touch_input``) + normalised position (2) + affordance one-hot (4)
+        + (time-aware) the share of the budget already spent (1)."""
+        touch = self.touch_dim if self.touch_input else 0
+        return touch + 2 + len(S.AFFORDANCES) + int(self.horizon is not None)
+
+    @property
+    def n_landing_features(self) -> int:
+        """Per landing point: the affordance map's value (if any), on the object (0/1), the
+        distance to the object's centroid in units of half the image, and the move (dx, dy)."""
+        return int(self.has_affordance_map) + 4
 
     @classmethod
     def tiny(cls, **overrides: Any) -> DQNConfig:
@@ -126,22 +187,41 @@ class DQNConfig:
 class BranchQ(NamedTuple):
     """Centred branch values of a batch of states.
 
-    value [B] = Q_s(s); direction [B, 8] = Q_md(s, .); step [B, 5] = Q_ms(s, .). Each action
-    branch sums to zero over its actions.
+    value [B] = Q_s(s); direction [B, 8] = Q_md(s, .); step [B, 5] = Q_ms(s, .); landing
+    [B, 40] = Q_land(s, .) over the joint actions, or None (the paper's three branches). Each
+    action branch sums to zero over its actions. Without ``landing`` the maximum and argmax
+    factorise into per-branch ones; with it they are taken over the 40 joint values.
+    ``cap`` [B], or None: the values are bounded, ``Q = cap * sigmoid(sum of the branches)``,
+    a monotone map, so the argmax is the branches' own.
     """
 
     value: torch.Tensor
     direction: torch.Tensor
     step: torch.Tensor
+    landing: torch.Tensor | None = None
+    cap: torch.Tensor | None = None
+
+    def _bound(self, q: torch.Tensor) -> torch.Tensor:
+        if self.cap is None:
+            return q
+        cap = self.cap if q.dim() == 1 else self.cap[:, None]
+        return cap * torch.sigmoid(q)
+
+    def _sum(self) -> torch.Tensor:
+        q = self.value[:, None, None] + self.direction[:, :, None] + self.step[:, None, :]
+        q = q.reshape(q.shape[0], -1)
+        return q if self.landing is None else q + self.landing
 
     def joint(self) -> torch.Tensor:
         """All joint Q values [B, 8 * 5]; column ``d * 5 + m`` is Q(s, (d, m))."""
-        q = self.value[:, None, None] + self.direction[:, :, None] + self.step[:, None, :]
-        return q.reshape(q.shape[0], -1)
+        return self._bound(self._sum())
 
     def greedy(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """argmax_a Q(s, a) as (direction [B], step [B]), from the per-branch argmaxes."""
-        return self.direction.argmax(dim=1), self.step.argmax(dim=1)
+        """argmax_a Q(s, a) as (direction [B], step [B])."""
+        if self.landing is None:
+            return self.direction.argmax(dim=1), self.step.argmax(dim=1)
+        a = self._sum().argmax(dim=1)
+        return a // self.step.shape[1], a % self.step.shape[1]
 
     def greedy_joint(self) -> torch.Tensor:
         """argmax_a Q(s, a) as joint indices [B] (``direction * 5 + step``)."""
@@ -149,16 +229,24 @@ class BranchQ(NamedTuple):
         return d * self.step.shape[1] + m
 
     def max(self) -> torch.Tensor:
-        """max_a Q(s, a) [B] = Q_s + max_d Q_md + max_m Q_ms."""
-        return self.value + self.direction.max(dim=1).values + self.step.max(dim=1).values
+        """max_a Q(s, a) [B] (= Q_s + max_d Q_md + max_m Q_ms for the three branches alone)."""
+        if self.landing is not None:
+            return self._bound(self._sum().max(dim=1).values)
+        return self._bound(
+            self.value + self.direction.max(dim=1).values + self.step.max(dim=1).values
+        )
 
     def at(self, direction: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
         """Q(s, (direction, step)) [B] for integer tensors direction [B], step [B]."""
-        return (
+        q = (
             self.value
             + self.direction.gather(1, direction[:, None]).squeeze(1)
             + self.step.gather(1, step[:, None]).squeeze(1)
         )
+        if self.landing is not None:
+            joint = direction * self.step.shape[1] + step
+            q = q + self.landing.gather(1, joint[:, None]).squeeze(1)
+        return self._bound(q)
 
 
 def td_target(
@@ -207,6 +295,56 @@ def centre_on(maps: torch.Tensor, position: torch.Tensor) -> torch.Tensor:
     )
 
 
+def landing_offsets() -> torch.Tensor:
+    """The 40 joint actions' moves (dx, dy px) in joint order ``d * 5 + m``: float32 [40, 2]."""
+    steps = torch.tensor(STEP_SIZES_PX, dtype=torch.float64)
+    dirs = torch.from_numpy(DIRECTION_VECTORS)
+    return (dirs[:, None, :] * steps[None, :, None]).reshape(-1, 2).float()
+
+
+def landing_features(
+    position: torch.Tensor,
+    location_map: torch.Tensor,
+    affordance_map: torch.Tensor | None,
+) -> torch.Tensor:
+    """What each joint action's landing point shows: float32 [B, 40, F].
+
+    The landing point is ``position`` [B, 2] (x, y px) moved by the action and kept inside the
+    image (as :func:`vtmodels.rl.explore_env.move`), read at its nearest pixel. Features, in
+    order: the affordance map's value in [0, 1] (only when ``affordance_map`` uint8 [B, 88, 88]
+    is given), whether the location map [B, 88, 88] has the object there (0/1), and the landing
+    point's distance to the centroid of the location map's object pixels, in units of half the
+    image (the image centre where there are none), and the move itself (dx, dy over the largest
+    step), so that the branch can combine a touch reading with a way to go.
+    """
+    size = location_map.shape[-1]
+    b = position.shape[0]
+    land = (position.float()[:, None, :] + landing_offsets().to(position.device)).clamp(
+        0.0, size - 1.0
+    )  # (B, 40, 2)
+    idx = torch.round(land).long()
+    flat = idx[..., 1] * size + idx[..., 0]  # (B, 40)
+    fg = (location_map > 0).float().reshape(b, -1)
+    feats = []
+    if affordance_map is not None:
+        feats.append(affordance_map.float().reshape(b, -1).gather(1, flat) / 255.0)
+    feats.append(fg.gather(1, flat))
+    coords = torch.arange(size, dtype=torch.float32, device=position.device)
+    n = fg.sum(dim=1).clamp(min=1.0)
+    fg2 = fg.reshape(b, size, size)
+    cx = (fg2.sum(dim=1) * coords).sum(dim=1) / n
+    cy = (fg2.sum(dim=2) * coords).sum(dim=1) / n
+    centre = torch.where(
+        (fg.sum(dim=1) > 0)[:, None],
+        torch.stack([cx, cy], dim=1),
+        torch.full((b, 2), (size - 1) / 2.0, device=position.device),
+    )
+    feats.append((land - centre[:, None, :]).norm(dim=2) / (size / 2.0))
+    move = landing_offsets().to(position.device) / max(STEP_SIZES_PX)  # (40, 2)
+    feats += [move[None, :, 0].expand(b, -1), move[None, :, 1].expand(b, -1)]
+    return torch.stack(feats, dim=2)
+
+
 class BranchingQNetwork(nn.Module):
     """Q(s, a) = Q_s + Q_md + Q_ms over one shared feature extractor (paper eq. 3).
 
@@ -220,20 +358,30 @@ class BranchingQNetwork(nn.Module):
     def __init__(self, config: DQNConfig) -> None:
         super().__init__()
         self.config = config
+        if config.map_encoder not in MAP_ENCODERS:
+            raise VtError(f"map_encoder {config.map_encoder!r} is not one of {MAP_ENCODERS}")
+        if config.map_encoder == "landing" and not config.landing_branch:
+            raise VtError("map_encoder 'landing' reads the landing points: set landing_branch")
         c1, c2, c3 = config.channels
-        self.cnn = nn.Sequential(
-            nn.Conv2d(config.n_map_channels, c1, 5, stride=1, padding=2),
-            nn.ReLU(inplace=True),
-            nn.MaxPool2d(2),
-            nn.Conv2d(c1, c2, 5, stride=1, padding=2),
-            nn.ReLU(inplace=True),
-            nn.MaxPool2d(2),
-            nn.Conv2d(c2, c3, 5, stride=1, padding=2),
-            nn.ReLU(inplace=True),
-            nn.MaxPool2d(2),
-        )
-        side = S.IMAGE_SIZE // config.input_pool // 8  # 11 at full resolution
-        self.cnn_fc = nn.Linear(c3 * side * side, config.feature_dim)
+        if config.map_encoder == "landing":
+            self.landing_summary = nn.Sequential(
+                nn.Linear(2 * config.n_landing_features, config.feature_dim),
+                nn.ReLU(inplace=True),
+            )
+        else:
+            self.cnn = nn.Sequential(
+                nn.Conv2d(config.n_map_channels, c1, 5, stride=1, padding=2),
+                nn.ReLU(inplace=True),
+                nn.MaxPool2d(2),
+                nn.Conv2d(c1, c2, 5, stride=1, padding=2),
+                nn.ReLU(inplace=True),
+                nn.MaxPool2d(2),
+                nn.Conv2d(c2, c3, 5, stride=1, padding=2),
+                nn.ReLU(inplace=True),
+                nn.MaxPool2d(2),
+            )
+            side = S.IMAGE_SIZE // config.input_pool // 8  # 11 at full resolution
+            self.cnn_fc = nn.Linear(c3 * side * side, config.feature_dim)
         self.vector_mlp = nn.Sequential(
             nn.Linear(config.vector_dim, config.feature_dim), nn.ReLU(inplace=True)
         )
@@ -243,12 +391,36 @@ class BranchingQNetwork(nn.Module):
         self.value_head = nn.Linear(config.hidden_dim, 1)
         self.direction_head = nn.Linear(config.hidden_dim, config.n_directions)
         self.step_head = nn.Linear(config.hidden_dim, config.n_steps)
+        if config.landing_branch:
+            self.landing_linear = nn.Linear(config.n_landing_features, 1)
+            if config.map_prior:
+                # Start from the map: on the object (+2), higher where the map is (+4 per unit
+                # of map value), nearer the centroid (-1 per half image); the rest learnt.
+                prior = [4.0] * int(config.has_affordance_map) + [2.0, -1.0, 0.0, 0.0]
+                with torch.no_grad():
+                    self.landing_linear.weight.copy_(torch.tensor([prior]))
+                    self.landing_linear.bias.zero_()
+            self.landing_state = nn.Linear(config.hidden_dim, 16)
+            self.landing_head = nn.Sequential(
+                nn.Linear(config.n_landing_features + 16, 32),
+                nn.ReLU(inplace=True),
+                nn.Linear(32, 1),
+            )
 
-    def encode(self, obs: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Observation dict -> (maps [B, C, 88, 88] in [0, 1], vector [B, touch + 6])."""
+    def encode(self, obs: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """Observation dict -> (maps [B, C, 88, 88] in [0, 1], or None for the ``landing``
+        encoder, which does not read them whole; vector [B, touch + 6 (+ 1)])."""
         cfg = self.config
-        loc = obs["location_map"].float()
         position = obs["position"].float()
+        parts = [position / S.IMAGE_SIZE, obs["affordance"].float()]
+        if cfg.touch_input:
+            parts.insert(0, obs["touch"].float())
+        if cfg.horizon is not None:
+            parts.append(obs["attempts"].float().reshape(-1, 1) / cfg.horizon)
+        vector = torch.cat(parts, dim=1)
+        if cfg.map_encoder == "landing":
+            return None, vector
+        loc = obs["location_map"].float()
         planes = []
         if cfg.has_affordance_map:
             planes.append(obs["affordance_map"].float() / 255.0)
@@ -260,24 +432,48 @@ class BranchingQNetwork(nn.Module):
         else:
             planes.append(position_disks(position, S.IMAGE_SIZE, POSITION_RADIUS_PX))
             maps = torch.stack(planes, dim=1)  # (B, C, 88, 88)
-        vector = torch.cat(
-            [obs["touch"].float(), position / S.IMAGE_SIZE, obs["affordance"].float()], dim=1
-        )
         return maps, vector
 
     def forward(self, obs: Mapping[str, torch.Tensor]) -> BranchQ:
         maps, vector = self.encode(obs)
-        if self.config.input_pool > 1:
-            maps = F.avg_pool2d(maps, self.config.input_pool)
-        x = self.cnn(maps).flatten(1)  # (B, c3 * 11 * 11)
-        feat = torch.cat([F.relu(self.cnn_fc(x)), self.vector_mlp(vector)], dim=1)
-        h = self.merge(feat)  # (B, hidden)
+        feats = None
+        if self.config.landing_branch:
+            feats = landing_features(
+                obs["position"],
+                obs["location_map"],
+                obs["affordance_map"] if self.config.has_affordance_map else None,
+            )  # (B, 40, F)
+        if self.config.map_encoder == "landing":
+            assert feats is not None
+            summary = torch.cat([feats.mean(dim=1), feats.max(dim=1).values], dim=1)
+            map_feat = self.landing_summary(summary)
+        else:
+            assert maps is not None
+            if self.config.input_pool > 1:
+                maps = F.avg_pool2d(maps, self.config.input_pool)
+            x = self.cnn(maps).flatten(1)  # (B, c3 * 11 * 11)
+            map_feat = F.relu(self.cnn_fc(x))
+        h = self.merge(torch.cat([map_feat, self.vector_mlp(vector)], dim=1))  # (B, hidden)
         a_md = self.direction_head(h)
         a_ms = self.step_head(h)
+        landing = None
+        if feats is not None:
+            ctx = self.landing_state(h)[:, None, :].expand(-1, feats.shape[1], -1)
+            a_land = (
+                self.landing_linear(feats) + self.landing_head(torch.cat([feats, ctx], dim=2))
+            ).squeeze(2)  # (B, 40)
+            landing = a_land - a_land.mean(dim=1, keepdim=True)
+        cap = None
+        if self.config.bounded:
+            p = obs["attempts"].float().reshape(-1) if self.config.horizon is not None else None
+            p = torch.zeros(h.shape[0], device=h.device) if p is None else p
+            cap = 1.0 + torch.sigmoid(-(p + 1.0))  # 1 + 1 / (1 + e^(p + 1))
         return BranchQ(
             value=self.value_head(h).squeeze(1),
             direction=a_md - a_md.mean(dim=1, keepdim=True),
             step=a_ms - a_ms.mean(dim=1, keepdim=True),
+            landing=landing,
+            cap=cap,
         )
 
 
@@ -295,6 +491,8 @@ __all__ = [
     "build_network",
     "centre_on",
     "joint_index",
+    "landing_features",
+    "landing_offsets",
     "position_disks",
     "td_target",
 ]

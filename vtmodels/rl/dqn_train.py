@@ -160,13 +160,23 @@ class DQNLearner:
         out["touch"] = self.stats.apply(out["touch"])
         return out
 
+    def ends(self, batch: Mapping[str, Any]) -> torch.Tensor:
+        """Where the TD target does not bootstrap, float32 [B]: a success (``terminals``), and
+        for a time-aware network (``config.horizon``) also the budget's last attempt
+        (``timeouts``), after which no attempt is left; without time in the state a timeout
+        still bootstraps (Pardo et al. 2018)."""
+        end = batch["terminals"].to(self.device).float()
+        if self.config.horizon is not None and "timeouts" in batch:
+            end = torch.maximum(end, batch["timeouts"].to(self.device).float())
+        return end
+
     def loss(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
         """TD loss of a batch: keys ``observations``, ``next_observations`` (dicts), ``direction``,
-        ``step`` (int64 [B]), ``rewards``, ``terminals`` (float32 [B])."""
+        ``step`` (int64 [B]), ``rewards``, ``terminals`` and ``timeouts`` (float32 [B])."""
         obs = self.prepare(batch["observations"])
         nxt = self.prepare(batch["next_observations"])
         reward = batch["rewards"].to(self.device).float()
-        terminal = batch["terminals"].to(self.device).float()
+        terminal = self.ends(batch)
         d = batch["direction"].to(self.device)
         m = batch["step"].to(self.device)
         branches = self.online(obs)
@@ -276,7 +286,7 @@ def evaluate_offline(learner: DQNLearner, data: Any, index: np.ndarray) -> dict[
             )
             y = td_target(
                 b["rewards"].to(learner.device),
-                b["terminals"].to(learner.device),
+                learner.ends(b),
                 learner.online(nxt),
                 learner.target(nxt),
                 gamma,

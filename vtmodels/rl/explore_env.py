@@ -50,10 +50,13 @@ DIRECTION_VECTORS = np.array(
     dtype=np.float64,
 )
 # Step sizes in image pixels (88x88 image). 3 px is a bit more than half the 5 px exploration
-# radius, the smallest move that reaches a new patch; 15 px is a little more than one brick cell
-# (12.7 px for sim-vtgp's 31.8 mm DUPLO pitch at 2.5 mm/px, 13.3 px for sim-ycbusr's 40 mm cubes
-# at 3 mm/px), enough to reach the next cell from anywhere in the current one.
-STEP_SIZES_PX = (3.0, 6.0, 9.0, 12.0, 15.0)
+# radius, the smallest move that reaches a new patch; 12 px is about one brick cell (12.7 px for
+# sim-vtgp's 31.8 mm DUPLO pitch at 2.5 mm/px, 13.3 px for sim-ycbusr's 40 mm cubes at 3 mm/px);
+# 30 px crosses two and a half cells, so that one move from anywhere on an object reaches its best
+# location. With the largest step at 15 px the best of the 40 landing points from a random
+# exploration (true success probabilities, sim-vtgp seen fold 0, two explorations) succeeds 0.46
+# of the time on grasps where the best object pixel does 0.51; with 30 px, 0.50 (bench/reach.py).
+STEP_SIZES_PX = (3.0, 6.0, 12.0, 20.0, 30.0)
 N_DIRECTIONS = len(DIRECTIONS)
 N_STEP_SIZES = len(STEP_SIZES_PX)
 N_ACTIONS = N_DIRECTIONS * N_STEP_SIZES
@@ -231,7 +234,9 @@ class ExplorationEnv:
 
     Observations are dicts of numpy arrays (one state, no batch axis): ``affordance_map`` uint8
     [88, 88] (map x 255, rounded; omitted for state ``t``), ``location_map`` uint8 [88, 88],
-    ``position`` float32 [2] px, ``touch`` float32 [D], ``affordance`` float32 [4].
+    ``position`` float32 [2] px, ``touch`` float32 [D], ``affordance`` float32 [4], ``attempts``
+    float32 scalar (attempts made so far; not stored in a transitions file, whose ``infos/step``
+    holds it).
     """
 
     def __init__(
@@ -292,6 +297,7 @@ class ExplorationEnv:
             "position": last.point.astype(np.float32),
             "touch": touch_vector(self.state, last),
             "affordance": affordance_one_hot(ep.start.affordance),
+            "attempts": np.array(ep.n_attempts, dtype=np.float32),
         }
         if self.state != "t":
             assert self.affordance_fn is not None

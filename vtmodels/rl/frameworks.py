@@ -137,6 +137,8 @@ def rl_framework(sim: Any, name: str, run: Path, budget: int) -> Framework:
     model = prov.get("affordance_model")
     amap = affordance_source(state, None if model is None else model["run"])
     loc = location_source(sim, prov.get("location", {"kind": "oracle"}))
+    # A time-aware DQN's value is over the budget it was trained for: its episodes run as long.
+    budget = learner.config.horizon or budget
     env = ExplorationEnv(sim, state, loc, amap, EnvConfig(budget=budget))
 
     def attempt(start: EpisodeStart) -> Attempt:
@@ -173,6 +175,7 @@ def rl_framework(sim: Any, name: str, run: Path, budget: int) -> Framework:
             "poses": logged.get("n_poses"),
             "guided_by": prov.get("behaviour_model"),
         },
+        "network": learner.config.to_dict(),
         "transitions_sha256": tprov.get("sha256"),
         "affordance_model": model,
         "location": prov.get("location"),

@@ -259,29 +259,60 @@ class Transitions:
         return np.flatnonzero(np.isin(self.episode_ids, self.masks[part]))
 
     def batch(self, rows: np.ndarray) -> dict[str, Any]:
-        """Rows as tensors: observations / next_observations dicts, direction, step, rewards,
-        terminals (what :meth:`vtmodels.rl.dqn_train.DQNLearner.loss` takes)."""
+        """Rows as tensors: observations / next_observations dicts (with ``attempts``, the
+        attempts made before the state, from ``infos/step``), direction, step, rewards,
+        terminals, timeouts (what :meth:`vtmodels.rl.dqn_train.DQNLearner.loss` takes)."""
         rows = np.asarray(rows, dtype=np.int64)
         direction, step = split_joint_index(self.actions[rows])
+        attempts = self.steps[rows].astype(np.float32)  # attempts made before the row's action
         return {
-            "observations": {k: torch.from_numpy(v[rows]) for k, v in self.observations.items()},
+            "observations": {
+                **{k: torch.from_numpy(v[rows]) for k, v in self.observations.items()},
+                "attempts": torch.from_numpy(attempts),
+            },
             "next_observations": {
-                k: torch.from_numpy(v[rows]) for k, v in self.next_observations.items()
+                **{k: torch.from_numpy(v[rows]) for k, v in self.next_observations.items()},
+                "attempts": torch.from_numpy(attempts + 1.0),
             },
             "direction": torch.from_numpy(np.ascontiguousarray(direction)),
             "step": torch.from_numpy(np.ascontiguousarray(step)),
             "rewards": torch.from_numpy(self.rewards[rows]),
             "terminals": torch.from_numpy(self.terminals[rows]),
+            "timeouts": torch.from_numpy(self.timeouts[rows]),
         }
 
+    @property
+    def budget(self) -> int | None:
+        """The attempt budget the episodes were logged with: the provenance's ``env.budget``,
+        else one more than the step of a timed-out row; None when neither tells."""
+        prov = self.attrs.get("provenance")
+        try:
+            budget = json.loads(prov)["env"]["budget"] if isinstance(prov, str) else None
+        except (ValueError, KeyError, TypeError):
+            budget = None
+        if budget is None and np.any(self.timeouts > 0):
+            budget = int(self.steps[self.timeouts > 0].max()) + 1
+        return None if budget is None else int(budget)
+
     def dqn_config(self, **overrides: Any) -> Any:
-        """The default :class:`vtmodels.rl.dqn.DQNConfig` for this file's state."""
+        """The default :class:`vtmodels.rl.dqn.DQNConfig` for this file's state: bounded values
+        over the logged budget where the file tells it; for the states with a map the landing
+        branch with the map prior, the landing encoder and no touch vector (an AGN's map has
+        already read the explorations' touch); for state ``t`` the paper's three branches over
+        the CNN and the touch vector (:mod:`vtmodels.rl.dqn`)."""
         from vtmodels.rl.dqn import DQNConfig
 
+        has_map = "affordance_map" in self.observations
         base: dict[str, Any] = dict(
-            has_affordance_map="affordance_map" in self.observations,
+            has_affordance_map=has_map,
             touch_dim=int(self.touch.shape[1]),
             n_location_classes=self.n_location_classes,
+            landing_branch=has_map,
+            map_encoder="landing" if has_map else "cnn",
+            touch_input=not has_map,
+            bounded=True,
+            map_prior=has_map,
+            horizon=self.budget,
         )
         base.update(overrides)
         return DQNConfig(**base)
@@ -298,6 +329,11 @@ class Transitions:
             raise VtError(
                 f"{self.path}: /observations/touch has {self.touch.shape[1]} values per row, "
                 f"the DQN config expects touch_dim={cfg.touch_dim}"
+            )
+        if cfg.horizon is not None and self.budget not in (None, cfg.horizon):
+            raise VtError(
+                f"{self.path}: the episodes were logged with a budget of {self.budget} attempts, "
+                f"the DQN config's horizon is {cfg.horizon}"
             )
 
     def provenance(self) -> dict[str, Any]:
@@ -342,6 +378,13 @@ def load_transitions(path: str | os.PathLike[str]) -> Transitions:
             state = str(attrs.get("state"))
             if state not in STATES:
                 raise _bad(path, "attribute state", f"is {state!r}, expected one of {STATES}")
+            steps = attrs.get("step_sizes_px")
+            if steps is not None and [float(v) for v in json.loads(steps)] != list(STEP_SIZES_PX):
+                raise _bad(
+                    path,
+                    "attribute step_sizes_px",
+                    f"is {json.loads(steps)}, this vt moves by {list(STEP_SIZES_PX)} px",
+                )
             spec = observation_spec(state)
             arrays: dict[str, np.ndarray] = {}
             for group in ("observations", "next_observations"):
