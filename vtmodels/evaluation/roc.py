@@ -159,7 +159,8 @@ def plot_k_curves(
             ax.set_ylabel("AUROC (mean over folds)")
             ax.set_xticks(sorted(ks))
             ax.legend(loc="lower right", fontsize=7)
-        fig.suptitle(f"{dataset}, {setting}: AUROC against k, fold sd shaded", fontsize=10)
+        sep = "\n" if len(affordances) == 1 else " "  # one panel is too narrow for one line
+        fig.suptitle(f"{dataset}, {setting}:{sep}AUROC against k, fold sd shaded", fontsize=10)
         fig.tight_layout()
         path = out / k_curve_file_name(dataset, setting)
         out.mkdir(parents=True, exist_ok=True)
