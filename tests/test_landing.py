@@ -6,8 +6,11 @@ hundred updates."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
+from torch import nn
 
 from vtmodels.rl.dqn import BranchQ, DQNConfig, landing_features
 from vtmodels.rl.dqn_train import DQNLearner, DQNTrainConfig
@@ -88,7 +91,7 @@ def test_time_aware_value_ends_at_the_budget() -> None:
     assert DQNConfig.tiny(horizon=5).vector_dim == DQNConfig.tiny().vector_dim + 1
 
 
-def bandit_batch(n: int, rng: np.random.Generator) -> dict[str, object]:
+def bandit_batch(n: int, rng: np.random.Generator) -> dict[str, Any]:
     """One-step episodes: a disk of high map value somewhere on a plain object, the agent at a
     random object point, a uniformly random action, reward 1.27 when it lands in the disk."""
     loc = np.zeros((n, 88, 88), np.uint8)
@@ -131,9 +134,9 @@ def test_the_landing_branch_learns_to_move_onto_the_map_peak() -> None:
     rng = np.random.default_rng(0)
     train = bandit_batch(1024, rng)
     test = bandit_batch(200, np.random.default_rng(1))
-    rates = {}
-    for landing in (True, False):
-        cfg = DQNConfig.tiny(has_affordance_map=True, touch_dim=6, landing_branch=landing)
+    rates: dict[bool, float] = {}
+    for use_landing in (True, False):
+        cfg = DQNConfig.tiny(has_affordance_map=True, touch_dim=6, landing_branch=use_landing)
         learner = DQNLearner(cfg, DQNTrainConfig(lr=3e-3, cql_alpha=1.0, seed=0))
         order = np.random.default_rng(2)
         for _ in range(300):
@@ -151,7 +154,7 @@ def test_the_landing_branch_learns_to_move_onto_the_map_peak() -> None:
             amap[i][tuple(np.rint(move(pos[i], int(a)))[::-1].astype(int))] > 0
             for i, a in enumerate(greedy)
         ]
-        rates[landing] = float(np.mean(hits))
+        rates[use_landing] = float(np.mean(hits))
     landing, three = rates[True], rates[False]
     print(f"greedy move on the peak: landing branch {landing:.2f}, three branches {three:.2f}")
     assert rates[True] >= 0.8, rates
@@ -203,7 +206,9 @@ def test_the_map_prior_starts_at_the_best_landing_point_on_the_object() -> None:
     # Silence the learnt terms so that only the prior ranks: the untrained network's greedy
     # move is then the map-greedy behaviour's (the prior's centroid term only breaks ties).
     with torch.no_grad():
-        for head in (net.landing_head[-1], net.direction_head, net.step_head):
+        heads: list[Any] = [net.landing_head[-1], net.direction_head, net.step_head]
+        for head in heads:
+            assert isinstance(head, nn.Linear)
             head.weight.zero_()
             head.bias.zero_()
     position = np.array([40.0, 40.0], np.float32)
