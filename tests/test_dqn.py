@@ -281,7 +281,8 @@ def test_offline_learner_beats_the_random_behaviour_policy(
 ) -> None:
     """The plain DQN, and CQL with a light conservative weight: on a random log CQL(H) pulls
     the policy toward the logged (uniform) actions, so at alpha 1 it stays near the behaviour
-    (measured: 0.21 against random's 0.20; alpha 0.3: 0.36; alpha 0.1: 0.68; dqn: 0.79)."""
+    (measured with the 3-30 px steps: random 0.10, alpha 0.1 0.60, dqn 0.69; with the 3-15 px
+    steps alpha 1 had 0.21 against random's 0.20)."""
     sim = FakeSimulator()
     env = ExplorationEnv(sim, "t", oracle_location_map(sim), config=EnvConfig(budget=4))
     random_rate, dqn_rate, meta = random_versus_offline_dqn(
@@ -299,7 +300,7 @@ def test_offline_learner_beats_the_random_behaviour_policy(
     # Held-out TD error and the other offline metrics are recorded per epoch.
     assert all(np.isfinite(m["td_error"]) for m in meta["metrics"])
     # 80 evaluation episodes (new poses, all four configurations); the random policy succeeds
-    # about 1 time in 5 (0.20 at this seed), the learnt policies 2 in 3 or more.
+    # 1 time in 10 at this seed, the learnt policies 3 in 5 or more.
     assert dqn_rate >= random_rate + 0.25, (dqn_rate, random_rate)
 
 
@@ -310,8 +311,8 @@ def test_offline_dqn_beats_random_in_the_built_in_simulator(
     """sim-vtgp grasps, state T (regions + tactile), logged by the random policy: the DQN trained
     offline from that file succeeds more often, within the 5-attempt budget, than the policy that
     logged it, by more than two standard errors of the difference over 300 fresh episodes
-    (measured with the fixed closing axis: 37.3 % against 24.0 %, 3.6 standard errors, from 40
-    logged poses per configuration; 20 poses were too few: 26.7 % against 24.0 %)."""
+    (measured with the 3-30 px steps and the default time-aware, bounded network: 37.3 % against
+    18.7 %, 5.2 standard errors, from 40 logged poses per configuration)."""
     from vtdata.sim import Simulator
     from vtmodels.rl.rollouts import location_source
 
