@@ -4,8 +4,8 @@ The RL frameworks of Table IV make their attempt by one move of the DQN from the
 exploration: 8 directions times 5 step sizes, 40 landing points. This prints, on the test
 configurations of one fold of a ``vt simulate`` dataset, with the same episode starts as ``vt
 eval-policy`` (random poses, ``--explorations`` random explorations), the mean over starts of
-the true success probability (each point's share of ``--draws`` noise-free trials with fresh
-friction and force draws, as the ``oracle`` row computes it):
+the true success probability (``point_success_probability``: each point's share of ``--draws``
+noise-free trials with fresh friction and force draws, as the ``oracle`` row computes it):
 
 * ``oracle``: of the best object pixel (the ceiling of any one-attempt choice);
 * ``last``: of the last exploration's own point;
@@ -26,7 +26,6 @@ import time
 import numpy as np
 
 from vtdata import schema as S
-from vtdata.sim.simulator import N_UNIFORM, TrialNoise
 from vtdata.store import file_sha256, load_dataset
 from vtmodels.rl.explore_env import (
     DIRECTION_VECTORS,
@@ -36,6 +35,7 @@ from vtmodels.rl.explore_env import (
     map_argmax,
     oracle_location_map,
 )
+from vtmodels.rl.frameworks import oracle_point, point_success_probability
 from vtmodels.rl.rollouts import (
     MapGreedyPolicy,
     affordance_source,
@@ -46,20 +46,6 @@ from vtmodels.rl.rollouts import (
 )
 
 OTHER_STEPS = {"3-15": (3.0, 6.0, 9.0, 12.0, 15.0), "4-44": (4.0, 10.0, 20.0, 32.0, 44.0)}
-
-
-def success_probability(sim, config_name, pose, affordance, points, rng, draws):
-    """True success probability of ``affordance`` at each point [n, 2] (x, y px)."""
-    config = sim.config_names.index(config_name)
-    obj = sim.object_names[sim.config_object[config]]
-    action, good = S.AFFORDANCE_RULES[affordance]
-    points = np.clip(np.asarray(points, np.float64), 0.0, S.IMAGE_SIZE - 1.0)
-    angles = np.array([sim.action_angle(obj, pose, action, p) for p in points])
-    reps = np.repeat(np.arange(len(points)), draws)
-    noise = TrialNoise.noise_free(rng.random((reps.size, N_UNIFORM)))
-    poses = np.repeat(np.asarray(pose, np.float64).reshape(1, 3), reps.size, axis=0)
-    batch = sim.try_batch(config, action, poses, points[reps], angles[reps], noise)
-    return (np.asarray(batch.outcome).reshape(-1, draws) == good).mean(axis=1)
 
 
 def main() -> None:
@@ -101,13 +87,16 @@ def main() -> None:
             assert ep is not None
             last = ep.explorations[-1].point.astype(np.float64)
             rng = np.random.default_rng([st.seed, 9])
-            rows, cc = np.nonzero(np.asarray(sim.cell_map(ep.object_name, st.pose)) >= 0)
-            pixels = np.stack([cc, rows], axis=1).astype(np.float64)
-            groups = {"oracle": pixels, "last": last[None]}
+            best = oracle_point(sim, st.config_name, st.pose, aff, rng, args.draws)[1]
+            cols["oracle"].append(best)
+            groups = {"last": last[None]}
             for k, steps in sets.items():
                 groups[k] = np.array([last + s * d for d in DIRECTION_VECTORS for s in steps])
             for k, pts in groups.items():
-                prob = success_probability(sim, st.config_name, st.pose, aff, pts, rng, args.draws)
+                pts = np.clip(pts, 0.0, S.IMAGE_SIZE - 1.0)
+                prob = point_success_probability(
+                    sim, st.config_name, st.pose, aff, pts, rng, args.draws
+                )
                 cols[k].append(float(prob.max()))
         print(f"{aff} | {len(starts)} | " + " | ".join(f"{np.mean(v):.3f}" for v in cols.values()))
         if maps is None:

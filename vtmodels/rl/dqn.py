@@ -319,9 +319,8 @@ def landing_features(
     """
     size = location_map.shape[-1]
     b = position.shape[0]
-    land = (position.float()[:, None, :] + landing_offsets().to(position.device)).clamp(
-        0.0, size - 1.0
-    )  # (B, 40, 2)
+    offsets = landing_offsets().to(position.device)  # (40, 2)
+    land = (position.float()[:, None, :] + offsets).clamp(0.0, size - 1.0)  # (B, 40, 2)
     idx = torch.round(land).long()
     flat = idx[..., 1] * size + idx[..., 0]  # (B, 40)
     fg = (location_map > 0).float().reshape(b, -1)
@@ -330,17 +329,18 @@ def landing_features(
         feats.append(affordance_map.float().reshape(b, -1).gather(1, flat) / 255.0)
     feats.append(fg.gather(1, flat))
     coords = torch.arange(size, dtype=torch.float32, device=position.device)
-    n = fg.sum(dim=1).clamp(min=1.0)
+    count = fg.sum(dim=1)
+    n = count.clamp(min=1.0)
     fg2 = fg.reshape(b, size, size)
     cx = (fg2.sum(dim=1) * coords).sum(dim=1) / n
     cy = (fg2.sum(dim=2) * coords).sum(dim=1) / n
     centre = torch.where(
-        (fg.sum(dim=1) > 0)[:, None],
+        (count > 0)[:, None],
         torch.stack([cx, cy], dim=1),
         torch.full((b, 2), (size - 1) / 2.0, device=position.device),
     )
     feats.append((land - centre[:, None, :]).norm(dim=2) / (size / 2.0))
-    move = landing_offsets().to(position.device) / max(STEP_SIZES_PX)  # (40, 2)
+    move = offsets / max(STEP_SIZES_PX)
     feats += [move[None, :, 0].expand(b, -1), move[None, :, 1].expand(b, -1)]
     return torch.stack(feats, dim=2)
 
@@ -465,9 +465,11 @@ class BranchingQNetwork(nn.Module):
             landing = a_land - a_land.mean(dim=1, keepdim=True)
         cap = None
         if self.config.bounded:
-            p = obs["attempts"].float().reshape(-1) if self.config.horizon is not None else None
-            p = torch.zeros(h.shape[0], device=h.device) if p is None else p
-            cap = 1.0 + torch.sigmoid(-(p + 1.0))  # 1 + 1 / (1 + e^(p + 1))
+            if self.config.horizon is not None:
+                p = obs["attempts"].float().reshape(-1)
+            else:  # no time in the state: the first attempt's reward bounds every return
+                p = torch.zeros(h.shape[0], device=h.device)
+            cap = 1.0 + torch.sigmoid(-(p + 1.0))  # 1 + 1 / (1 + e^(p + 1)), eq. 5 at p + 1
         return BranchQ(
             value=self.value_head(h).squeeze(1),
             direction=a_md - a_md.mean(dim=1, keepdim=True),

@@ -201,25 +201,25 @@ def random_framework(sim: Any) -> Framework:
     return Framework("random", attempt, _sim_affordances(sim), prov)
 
 
-def oracle_point(
+def point_success_probability(
     sim: Any,
     config_name: str,
     pose: np.ndarray,
     affordance: str,
+    points: np.ndarray,
     rng: np.random.Generator,
     n_draws: int = ORACLE_DRAWS,
-) -> tuple[np.ndarray, float]:
-    """The object pixel (x, y px) with the highest success probability for ``affordance`` on
-    the true configuration at ``pose``, tried with the explorer's angle there, and that
-    probability: each pixel's share of successes over ``n_draws`` noise-free trials with fresh
-    friction and force draws (as :func:`vtdata.sim.oracle.success_probability`)."""
+) -> np.ndarray:
+    """Success probability of ``affordance`` at each of ``points`` [n, 2] (x, y px) for the true
+    configuration at ``pose``, tried with the explorer's angle there: each point's share of
+    successes over ``n_draws`` noise-free trials with fresh friction and force draws (as
+    :func:`vtdata.sim.oracle.success_probability`). float64 [n]."""
     from vtdata.sim.simulator import N_UNIFORM, TrialNoise
 
     config = sim.config_names.index(config_name)
     object_name = sim.object_names[sim.config_object[config]]
     action, good = S.AFFORDANCE_RULES[affordance]
-    rows, cols = np.nonzero(np.asarray(sim.cell_map(object_name, pose)) >= 0)
-    points = np.stack([cols, rows], axis=1).astype(np.float64)  # (n, 2): x, y
+    points = np.asarray(points, dtype=np.float64)
     angles = np.array([sim.action_angle(object_name, pose, action, p) for p in points])
     reps = np.repeat(np.arange(points.shape[0]), n_draws)
     noise = TrialNoise.noise_free(rng.random((reps.size, N_UNIFORM)))
@@ -231,7 +231,25 @@ def oracle_point(
         angles[reps],
         noise,
     )
-    prob = (np.asarray(batch.outcome).reshape(-1, n_draws) == good).mean(axis=1)
+    return (np.asarray(batch.outcome).reshape(-1, n_draws) == good).mean(axis=1)
+
+
+def oracle_point(
+    sim: Any,
+    config_name: str,
+    pose: np.ndarray,
+    affordance: str,
+    rng: np.random.Generator,
+    n_draws: int = ORACLE_DRAWS,
+) -> tuple[np.ndarray, float]:
+    """The object pixel (x, y px) with the highest success probability for ``affordance`` on
+    the true configuration at ``pose`` (:func:`point_success_probability`), and that
+    probability."""
+    config = sim.config_names.index(config_name)
+    object_name = sim.object_names[sim.config_object[config]]
+    rows, cols = np.nonzero(np.asarray(sim.cell_map(object_name, pose)) >= 0)
+    points = np.stack([cols, rows], axis=1).astype(np.float64)  # (n, 2): x, y
+    prob = point_success_probability(sim, config_name, pose, affordance, points, rng, n_draws)
     best = int(np.argmax(prob))
     return points[best].astype(np.float32), float(prob[best])
 
@@ -268,6 +286,7 @@ __all__ = [
     "non_rl_framework",
     "oracle_framework",
     "oracle_point",
+    "point_success_probability",
     "random_framework",
     "rl_framework",
 ]

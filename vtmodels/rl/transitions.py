@@ -379,11 +379,12 @@ def load_transitions(path: str | os.PathLike[str]) -> Transitions:
             if state not in STATES:
                 raise _bad(path, "attribute state", f"is {state!r}, expected one of {STATES}")
             steps = attrs.get("step_sizes_px")
-            if steps is not None and [float(v) for v in json.loads(steps)] != list(STEP_SIZES_PX):
+            logged = None if steps is None else [float(v) for v in json.loads(steps)]
+            if logged is not None and logged != list(STEP_SIZES_PX):
                 raise _bad(
                     path,
                     "attribute step_sizes_px",
-                    f"is {json.loads(steps)}, this vt moves by {list(STEP_SIZES_PX)} px",
+                    f"is {logged}, this vt moves by {list(STEP_SIZES_PX)} px",
                 )
             spec = observation_spec(state)
             arrays: dict[str, np.ndarray] = {}
