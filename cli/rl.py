@@ -141,7 +141,8 @@ def transitions_cmd(
         None,
         "--dqn",
         help="eps-greedy: a DQN run to be greedy with (default: the best landing point on the"
-        " object by the state's map).",
+        " object by the state's map, the peak's among them: with a map of the state's own, the"
+        " peak action).",
     ),
     behaviour_model: Path | None = typer.Option(
         None,
@@ -154,6 +155,13 @@ def transitions_cmd(
         "1,2", "--explorations", help="Random explorations before the agent moves (each value)."
     ),
     budget: int = typer.Option(5, "--budget", help="Attempts per episode before it times out."),
+    peak: bool = typer.Option(
+        True,
+        "--peak/--no-peak",
+        help="Offer a 41st action beside the 40 moves: an attempt at the state's peak, the object"
+        " pixel where its map is highest (state t: nearest the object's centroid). --no-peak:"
+        " the paper's 40 moves alone.",
+    ),
     affordances: str | None = typer.Option(
         None, "--affordances", help="grasp and/or push_translate (default: what the data has)."
     ),
@@ -162,6 +170,13 @@ def transitions_cmd(
     ),
     fold: int = typer.Option(0, "--fold", help="Fold of the split (default 0)."),
     setting: str = typer.Option("seen", "--setting", help="seen or unseen (default seen)."),
+    cross_fit: Path | None = typer.Option(
+        None,
+        "--cross-fit",
+        help="A five-fold vt eval folder (runs/MODEL/SETTING/foldF) holding the affordance"
+        " model of every fold: each training configuration's map is read from the run of the"
+        " fold that holds it out (needs --splits). Default: the --affordance-model's maps.",
+    ),
     seed: int = typer.Option(0, "--seed", help="Seed of poses, explorations and the policy."),
     threads: int = typer.Option(0, "--threads", help=THREADS_HELP),
 ) -> None:
@@ -181,7 +196,18 @@ def transitions_cmd(
         budget=budget,
         affordances=parse_optional_names(affordances),
         seed=seed,
+        peak_action=peak,
     )
+    fitted = None
+    if cross_fit is not None:
+        from vtmodels.rl.plan import STATE_MODEL, fold_runs
+
+        if splits is None or STATE_MODEL.get(state) is None:
+            raise VtError("--cross-fit needs --splits and a state with a map (agn or agn-t)")
+        folds = fold_runs(cross_fit, setting, splits)
+        if folds is None:
+            raise VtError(f"{cross_fit}: does not hold every fold of {setting} (runs/MODEL/...)")
+        fitted = {f: runs[str(STATE_MODEL[state])] for f, runs in folds.items()}
     with progress_bar("transitions", "episodes") as progress:
         path = log_transitions(
             dataset,
@@ -195,6 +221,7 @@ def transitions_cmd(
             splits=splits,
             fold=fold,
             setting=setting,
+            cross_fit=fitted,
             progress=progress,
         )
     data = load_transitions(path)
@@ -479,6 +506,12 @@ def plan_cmd(
         help="Offline learner of the three DQNs: cql or dqn (default: the budget's, cql).",
     ),
     seed: int = typer.Option(0, "--seed", help="Seed of poses, explorations and weights."),
+    cross_fit: bool = typer.Option(
+        True,
+        "--cross-fit/--no-cross-fit",
+        help="Where --affordance-runs holds every fold (a five-fold vt eval folder), read the"
+        " DQNs' training maps from the runs of the folds that hold each configuration out.",
+    ),
 ) -> None:
     """The whole Table IV run under a named budget: the affordance models (given or trained),
     transitions and an offline DQN for each of T+RL, AGN+RL and AGN-T+RL, then the six
@@ -494,7 +527,13 @@ def plan_cmd(
     if algo is not None and algo not in ("cql", "dqn"):
         raise VtError(f"--algo {algo!r} is not one of cql, dqn")
     cfg = PlanConfig(
-        fold=fold, setting=setting, jobs=jobs, seed=seed, location_model=loc, algo=algo
+        fold=fold,
+        setting=setting,
+        jobs=jobs,
+        seed=seed,
+        location_model=loc,
+        algo=algo,
+        cross_fit=cross_fit,
     )
     cfg = with_budget(cfg, budget)
     results = run_plan(

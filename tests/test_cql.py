@@ -24,7 +24,6 @@ from vtmodels.rl.dqn_train import (
     load_dqn,
     train_dqn,
 )
-from vtmodels.rl.explore_env import joint_index
 from vtmodels.rl.transitions import load_transitions, observation_keys
 
 
@@ -44,10 +43,12 @@ def test_conservative_term_by_hand() -> None:
     )
 
 
-def _learner(tmp_path: Path, algo: str, alpha: float, huber: bool = False) -> tuple:
+def _learner(
+    tmp_path: Path, algo: str, alpha: float, huber: bool = False, bounded: bool = True
+) -> tuple:
     path = write_log(tmp_path, "t", n_poses=2)
     data = load_transitions(path)
-    cfg = data.dqn_config(**_tiny())
+    cfg = data.dqn_config(**_tiny(), bounded=bounded)
     train = DQNTrainConfig(algo=algo, cql_alpha=alpha, huber=huber, gamma=0.9, seed=3)
     learner = DQNLearner(cfg, train, ObservationStats.fit(data.touch))
     # A target network unlike the online one, so that the Double-DQN argmax matters.
@@ -65,10 +66,16 @@ def test_cql_loss_is_the_td_loss_plus_alpha_times_the_gap(tmp_path: Path) -> Non
     assert "conservative" not in plain_metrics
     # Same seed, same network: the TD part is the plain DQN's loss.
     assert metrics["td_loss"] == pytest.approx(float(plain.detach()), rel=1e-6)
-    # The gap from the joint table, computed with numpy.
+    # The gap from the joint table before the bound, computed with numpy: the values are the
+    # cap times the sigmoid of these sums.
     with torch.no_grad():
-        joint = learner.online(learner.prepare(batch["observations"])).joint().numpy()
-    logged = joint_index(batch["direction"].numpy(), batch["step"].numpy())
+        q = learner.online(learner.prepare(batch["observations"]))
+        joint = q.logits().numpy()
+        bounded = q.joint().numpy()
+    assert q.cap is not None
+    cap = q.cap.numpy()[:, None]
+    np.testing.assert_allclose(bounded, cap / (1 + np.exp(-joint)), rtol=1e-5)
+    logged = batch["action"].numpy()
     m = joint.max(axis=1, keepdims=True)
     lse = m[:, 0] + np.log(np.exp(joint - m).sum(axis=1))
     gap = float(np.mean(lse - joint[np.arange(joint.shape[0]), logged]))
@@ -91,7 +98,7 @@ def test_cql_loss_matches_d3rlpy_discrete_cql(tmp_path: Path) -> None:
     )
 
     alpha = 0.5
-    learner, batch = _learner(tmp_path, "cql", alpha, huber=True)
+    learner, batch = _learner(tmp_path, "cql", alpha, huber=True, bounded=False)
 
     keys = observation_keys("t")  # d3rlpy's tuple observation, in the file's order
 
@@ -116,7 +123,7 @@ def test_cql_loss_matches_d3rlpy_discrete_cql(tmp_path: Path) -> None:
     impl._gamma = 0.9
     impl._alpha = alpha
     impl._action_size = 40
-    joint = joint_index(batch["direction"], batch["step"])
+    joint = batch["action"]
     b = SimpleNamespace(
         observations=tuple(learner.prepare(batch["observations"])[k] for k in keys),
         next_observations=tuple(learner.prepare(batch["next_observations"])[k] for k in keys),

@@ -22,7 +22,7 @@ from vtmodels.rl.dqn_train import DQNTrainConfig, load_dqn, train_dqn
 from vtmodels.rl.explore_env import (
     DIRECTION_VECTORS,
     DIRECTIONS,
-    N_ACTIONS,
+    N_MOVES,
     STEP_SIZES_PX,
     EnvConfig,
     ExplorationEnv,
@@ -145,7 +145,7 @@ def test_joint_index_round_trip() -> None:
     for d in range(8):
         for m in range(5):
             j = joint_index(d, m)
-            assert 0 <= j < N_ACTIONS
+            assert 0 <= j < N_MOVES
             assert split_joint_index(j) == (d, m)
             seen.add(j)
     assert seen == set(range(40))

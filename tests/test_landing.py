@@ -14,7 +14,7 @@ from torch import nn
 
 from vtmodels.rl.dqn import BranchQ, DQNConfig, landing_features
 from vtmodels.rl.dqn_train import DQNLearner, DQNTrainConfig
-from vtmodels.rl.explore_env import N_ACTIONS, map_value_at, move, split_joint_index
+from vtmodels.rl.explore_env import N_MOVES, map_value_at, move
 
 
 def object_maps() -> tuple[np.ndarray, np.ndarray]:
@@ -34,13 +34,13 @@ def test_landing_features_match_the_environment_move_and_map() -> None:
             torch.from_numpy(loc[None]),
             torch.from_numpy(amap[None]),
         )[0].numpy()
-        assert feats.shape == (N_ACTIONS, 5)
-        land = np.stack([move(position.astype(np.float32), a) for a in range(N_ACTIONS)])
+        assert feats.shape == (N_MOVES, 5)
+        land = np.stack([move(position.astype(np.float32), a) for a in range(N_MOVES)])
         np.testing.assert_allclose(feats[:, 0], map_value_at(amap, land) / 255.0, atol=1e-6)
         np.testing.assert_array_equal(feats[:, 1], map_value_at(loc, land) > 0)
         dist = np.linalg.norm(land - centre, axis=1) / 44.0
         np.testing.assert_allclose(feats[:, 2], dist, atol=1e-5)
-        moves = np.stack([move(np.zeros(2, np.float32) + 44, a) - 44 for a in range(N_ACTIONS)])
+        moves = np.stack([move(np.zeros(2, np.float32) + 44, a) - 44 for a in range(N_MOVES)])
         np.testing.assert_allclose(feats[:, 3:], moves / 30.0, atol=1e-5)
     # By hand: from (40, 40), right by 6 px lands at (46, 40), on the object, 13 px from its
     # centroid (33, 40); right by 30 px at (70, 40), off it, map 70 / 255.
@@ -52,14 +52,14 @@ def test_landing_features_match_the_environment_move_and_map() -> None:
     np.testing.assert_allclose(f[right_30].numpy(), [70 / 255, 0.0, 37 / 44, 1, 0], atol=1e-6)
     # Without a map (state t) the features are the last two; no object: the image centre.
     f = landing_features(torch.tensor([[40.0, 40.0]]), torch.zeros(1, 88, 88), None)[0]
-    assert f.shape == (N_ACTIONS, 4) and float(f[:, 0].sum()) == 0.0
+    assert f.shape == (N_MOVES, 4) and float(f[:, 0].sum()) == 0.0
     np.testing.assert_allclose(float(f[right_6, 1]), np.hypot(46 - 43.5, 40 - 43.5) / 44, atol=1e-6)
 
 
 def test_joint_argmax_with_a_landing_branch_is_over_the_joint_table() -> None:
     direction = torch.tensor([[1.0, 0.0, 0, 0, 0, 0, 0, -1.0]])
     step = torch.tensor([[0.5, 0.0, 0.0, 0.0, -0.5]])
-    landing = torch.zeros(1, N_ACTIONS)
+    landing = torch.zeros(1, N_MOVES)
     landing[0, 7 * 5 + 4] = 4.0  # the separable branches' worst pair, lifted by its landing
     q = BranchQ(torch.tensor([0.2]), direction, step, landing)
     table = q.joint()[0]
@@ -99,10 +99,10 @@ def bandit_batch(n: int, rng: np.random.Generator) -> dict[str, Any]:
     yy, xx = np.mgrid[0:88, 0:88]
     amap = np.zeros((n, 88, 88), np.uint8)
     pos = rng.uniform(24, 64, size=(n, 2)).astype(np.float32)
-    actions = rng.integers(N_ACTIONS, size=n)
+    actions = rng.integers(N_MOVES, size=n)
     rewards = np.zeros(n, np.float32)
     for i in range(n):
-        target = move(pos[i], int(rng.integers(N_ACTIONS)))  # a reachable disk
+        target = move(pos[i], int(rng.integers(N_MOVES)))  # a reachable disk
         amap[i] = 255 * (np.hypot(xx - target[0], yy - target[1]) <= 4)
         landed = move(pos[i], int(actions[i]))
         rewards[i] = 1.27 * float(np.hypot(*(landed - target)) <= 4)
@@ -114,12 +114,10 @@ def bandit_batch(n: int, rng: np.random.Generator) -> dict[str, Any]:
         "affordance": torch.eye(4)[torch.zeros(n, dtype=torch.long)],
         "attempts": torch.zeros(n),
     }
-    d, m = split_joint_index(torch.from_numpy(actions))
     return {
         "observations": obs,
         "next_observations": obs,
-        "direction": d,
-        "step": m,
+        "action": torch.from_numpy(actions),
         "rewards": torch.from_numpy(rewards),
         "terminals": torch.ones(n),
         "timeouts": torch.zeros(n),

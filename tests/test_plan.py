@@ -4,8 +4,12 @@ models and a tiny policy budget (the named budgets' sizes are measured, not test
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -173,3 +177,98 @@ def test_find_affordance_runs_reads_a_vt_eval_folder(tmp_path: Path) -> None:
 
     with pytest.raises(VtError, match="no trained baseline, agn, agn-t for seen fold 3"):
         find_affordance_runs(tmp_path, "seen", 3)
+
+
+def _eval_folder(root: Path, ds_path: Path, folds: range = range(5)) -> Path:
+    """A five-fold ``vt eval`` folder of tiny checkpoints (runs/MODEL/seen/foldF) and its split."""
+    from vtdata.splits import make_splits, write_splits
+    from vtdata.store import file_sha256, load_dataset
+
+    for f in folds:
+        for name in ("baseline", "agn", "agn-t"):
+            _checkpoint(root / "runs" / name / "seen" / f"fold{f}", name, ds_path, fold=f)
+    split = make_splits(load_dataset(ds_path), 5, 0, file_sha256(ds_path))
+    write_splits(split, root / "splits.json")
+    return root
+
+
+def test_cross_fitted_maps_read_each_configuration_from_the_fold_that_holds_it_out(
+    vtgp: Path, tmp_path: Path
+) -> None:
+    from vtdata.errors import VtError
+    from vtdata.splits import load_splits
+    from vtmodels.rl.explore_env import ModelAffordanceMap
+    from vtmodels.rl.plan import fold_runs
+    from vtmodels.rl.rollouts import CrossFittedMaps, cross_fitted_maps
+
+    root = _eval_folder(tmp_path / "ev", vtgp)
+    folds = fold_runs(root, "seen", root / "splits.json")
+    assert folds is not None and sorted(folds) == [0, 1, 2, 3, 4]
+    own = ModelAffordanceMap.from_run(folds[0]["agn"])
+    fitted, prov = cross_fitted_maps(
+        own, {f: r["agn"] for f, r in folds.items()}, root / "splits.json", "seen", 0
+    )
+    splits = load_splits(root / "splits.json")
+    # Every training configuration of fold 0 is read by the fold that tests it; fold 0's own
+    # test configurations keep fold 0's model.
+    for f in range(1, 5):
+        for c in splits.fold("seen", f).test_configs:
+            assert fitted.by_config[c].meta["fold"] == f
+            assert c in prov[str(f)]["configs"]
+    assert not set(fitted.by_config) & set(splits.fold("seen", 0).test_configs)
+    assert set(fitted.by_config) == set(splits.fold("seen", 0).train_configs)
+
+    # The routing itself, with stand-in models that answer with their own constant.
+    class Const:
+        def __init__(self, v: float) -> None:
+            self.v, self.name, self.modality = v, "agn", "ft"
+            self.meta: dict[str, Any] = {}
+
+        def answers(self, affordance: str) -> bool:
+            return True
+
+        def __call__(self, image: Any, explorations: Any, affordance: str) -> np.ndarray:
+            return np.full((88, 88), self.v, np.float32)
+
+    class Env:
+        episode = SimpleNamespace(start=SimpleNamespace(config_name="a"))
+
+    maps = CrossFittedMaps(Const(0.0), {"a": Const(1.0)})
+    maps.env = Env()  # type: ignore[assignment]
+    assert float(maps(np.zeros((88, 88, 3), np.uint8), [], "grasp").mean()) == 1.0
+    Env.episode.start.config_name = "b"
+    assert float(maps(np.zeros((88, 88, 3), np.uint8), [], "grasp").mean()) == 0.0
+
+    # A run of another fold than its key, or of another model, is refused.
+    wrong = {f: r["agn"] for f, r in folds.items()}
+    wrong[2] = folds[3]["agn"]
+    with pytest.raises(VtError, match=r"trained on seen fold 2 .* on seen fold 3"):
+        cross_fitted_maps(own, wrong, root / "splits.json", "seen", 0)
+    with pytest.raises(VtError, match="must be 'agn'"):
+        cross_fitted_maps(own, {1: folds[1]["agn-t"]}, root / "splits.json", "seen", 0)
+    # A folder missing a fold: no cross-fitting.
+    partial = _eval_folder(tmp_path / "partial", vtgp, range(3))
+    assert fold_runs(partial, "seen", partial / "splits.json") is None
+
+
+@pytest.mark.slow
+def test_plan_cross_fits_the_training_maps_of_a_five_fold_folder(
+    vtgp: Path, tmp_path: Path
+) -> None:
+    root = _eval_folder(tmp_path / "ev", vtgp)
+    out = tmp_path / "out"
+    cfg = PlanConfig(budget=TINY, explorations=(1,), rl_explorations=(1,), affordances=("grasp",))
+    said: list[str] = []
+    res = run_plan(vtgp, out, cfg, affordance_runs=root, say=said.append)
+    assert res["run"]["plan"]["cross_fit_folds"] == [0, 1, 2, 3, 4]
+    assert any("cross-fitted training maps" in s for s in said)
+    for state, model in (("agn", "agn"), ("agn-t", "agn-t")):
+        prov = load_transitions(out / "transitions" / f"{state}.h5").provenance()["provenance"]
+        assert prov["cross_fit"]["1"]["run"] == str(root / "runs" / model / "seen" / "fold1")
+        assert prov["affordance_model"]["run"] == str(root / "runs" / model / "seen" / "fold0")
+    assert (
+        load_transitions(out / "transitions" / "t.h5").provenance()["provenance"]["cross_fit"]
+        is None
+    )
+    off = run_plan(vtgp, tmp_path / "off", replace(cfg, cross_fit=False), affordance_runs=root)
+    assert off["run"]["plan"]["cross_fit_folds"] is None

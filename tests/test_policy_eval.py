@@ -198,8 +198,9 @@ def test_policy_runs_need_runs(tmp_path: Path) -> None:
 # End to end
 
 
-def _checkpoint(folder: Path, name: str, ds_path: Path) -> None:
-    """A tiny untrained checkpoint in the models' format, as vt train writes it."""
+def _checkpoint(folder: Path, name: str, ds_path: Path, fold: int = 0) -> None:
+    """A tiny untrained checkpoint in the models' format, as vt train writes it (for ``fold``
+    of the seen setting of the default split)."""
     from vtdata.fewshot.touch import TOUCH_DIM
     from vtdata.splits import make_splits
     from vtdata.store import file_sha256, load_dataset
@@ -215,7 +216,7 @@ def _checkpoint(folder: Path, name: str, ds_path: Path) -> None:
         "modality": model.config.modality,
         "touch_stats": {"mean": [0.0] * d, "std": [1.0] * d},
         "split_sha256": split["sha256"],
-        "fold": 0,
+        "fold": fold,
         "setting": "seen",
     }
     save_checkpoint(folder, model, meta)
@@ -282,7 +283,9 @@ def test_eval_policy_end_to_end(tmp_path: Path) -> None:
         (n, 2),
         (n, 96),
         (n, 4),
+        (n, 2),  # the peak action's point (vt transitions offers it by default)
     ]
+    assert int(kw["actions"].max()) <= 40
     assert kw["rewards"].shape == (n, 1) and kw["terminals"].shape == (n,)
     out = tmp_path / "results"
     r = runner.invoke(

@@ -13,7 +13,7 @@ import pytest
 from vtdata import schema as S
 from vtdata.errors import VtDataError, VtError
 from vtmodels.rl.explore_env import (
-    N_ACTIONS,
+    N_MOVES,
     EnvConfig,
     EpisodeStart,
     ExplorationEnv,
@@ -299,7 +299,8 @@ def test_load_and_batch(tmp_path: Path) -> None:
     assert rows.size and np.all(np.isin(data.episode_ids[rows], data.masks["test"]))
     b = data.batch(rows[:3])
     assert b["observations"]["affordance_map"].shape == (3, 88, 88)
-    assert (b["direction"] * 5 + b["step"]).tolist() == data.actions[rows[:3]].tolist()
+    assert b["action"].tolist() == data.actions[rows[:3]].tolist()
+    assert not data.peak_action and data.n_actions == 40
     assert len(data.sha256) == 64
 
 
@@ -320,7 +321,7 @@ def test_map_greedy_policy_follows_the_map() -> None:
     a = MapGreedyPolicy()(obs, np.random.default_rng(0))
     d, m = divmod(a, 5)
     assert (d, m) == (1, 4)  # right by 30 px reaches the highest column
-    assert 0 <= RandomPolicy()(obs, np.random.default_rng(0)) < N_ACTIONS
+    assert 0 <= RandomPolicy()(obs, np.random.default_rng(0)) < N_MOVES
     # With an object that ends at column 46, the best landing point on it is right by 6 px
     # (right by 12 px lands at 52, a diagonal 12 px move at 48.5, both off the object).
     obs["location_map"][:, :47] = 1

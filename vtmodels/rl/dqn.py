@@ -32,7 +32,15 @@ episode cut off by the exploration budget (``timeouts``) still bootstraps from `
 state does not contain the remaining budget (Pardo et al. 2018, "Time limits in RL").
 
 The paper's network is ``DQNConfig()`` as it stands. What ``vt train dqn`` builds by default
-(:meth:`vtmodels.rl.transitions.Transitions.dqn_config`) differs in five ways, each a field:
+(:meth:`vtmodels.rl.transitions.Transitions.dqn_config`) differs in six ways, each a field:
+
+* ``peak_action`` (where the transitions were logged with it, as ``vt transitions`` does by
+  default): a 41st action beside the 40 moves, an attempt at the state's peak (the object pixel
+  where its map is highest, what the planner without RL tries; for T+RL, the object pixel
+  nearest the centroid), valued ``Q_s(s) + Q_peak(s)`` from a head of its own, plus its landing
+  term. From a random start the 40 moves cannot reach a narrow push band: the landing point of
+  highest map value succeeded on 45 % of sim-vtgp's pushes where the map's argmax did on 92 %
+  (``bench/reach.py --model``), so a planner of moves alone stayed below its own map.
 
 * ``landing_branch``: a fourth, joint term ``Q_land(s, a)``, scored by a small MLP (plus a linear
   term) from what the action's landing point shows: the map's value there, whether it is on the
@@ -119,6 +127,9 @@ class DQNConfig:
     ``horizon``: the attempt budget the value is over (time-aware, the state then carries the
     attempts made, and the last attempt of the budget ends the episode); ``None``: no time in
     the state, a timeout bootstraps (infinite horizon).
+    ``peak_action``: a 41st action, the attempt at the state's peak (the observation's ``peak``,
+    :func:`vtmodels.rl.explore_env.peak_point`), valued ``Q_s(s) + Q_peak(s)`` (plus its landing
+    term, the peak read as one more landing point); ``False``: the paper's 40 moves.
     """
 
     has_affordance_map: bool = True
@@ -137,6 +148,7 @@ class DQNConfig:
     touch_input: bool = True
     bounded: bool = False
     map_prior: bool = False
+    peak_action: bool = False
 
     @property
     def n_map_channels(self) -> int:
@@ -149,6 +161,11 @@ class DQNConfig:
         + (time-aware) the share of the budget already spent (1)."""
         touch = self.touch_dim if self.touch_input else 0
         return touch + 2 + len(S.AFFORDANCES) + int(self.horizon is not None)
+
+    @property
+    def n_actions(self) -> int:
+        """The 40 moves, and the peak action where there is one."""
+        return self.n_directions * self.n_steps + int(self.peak_action)
 
     @property
     def n_landing_features(self) -> int:
@@ -188,9 +205,11 @@ class BranchQ(NamedTuple):
     """Centred branch values of a batch of states.
 
     value [B] = Q_s(s); direction [B, 8] = Q_md(s, .); step [B, 5] = Q_ms(s, .); landing
-    [B, 40] = Q_land(s, .) over the joint actions, or None (the paper's three branches). Each
-    action branch sums to zero over its actions. Without ``landing`` the maximum and argmax
-    factorise into per-branch ones; with it they are taken over the 40 joint values.
+    [B, A] = Q_land(s, .) over the A joint actions, or None (the paper's three branches); peak
+    [B] = Q_peak(s), the peak action's own term (action 40: ``Q = Q_s + Q_peak``, plus its
+    landing term), or None (the 40 moves alone). Each action branch sums to zero over its
+    actions. With neither ``landing`` nor ``peak`` the maximum and argmax factorise into
+    per-branch ones; otherwise they are taken over the joint values.
     ``cap`` [B], or None: the values are bounded, ``Q = cap * sigmoid(sum of the branches)``,
     a monotone map, so the argmax is the branches' own.
     """
@@ -200,6 +219,7 @@ class BranchQ(NamedTuple):
     step: torch.Tensor
     landing: torch.Tensor | None = None
     cap: torch.Tensor | None = None
+    peak: torch.Tensor | None = None
 
     def _bound(self, q: torch.Tensor) -> torch.Tensor:
         if self.cap is None:
@@ -207,46 +227,58 @@ class BranchQ(NamedTuple):
         cap = self.cap if q.dim() == 1 else self.cap[:, None]
         return cap * torch.sigmoid(q)
 
+    @property
+    def factorised(self) -> bool:
+        """Whether the max and argmax are the per-branch ones (the paper's three branches)."""
+        return self.landing is None and self.peak is None
+
     def _sum(self) -> torch.Tensor:
         q = self.value[:, None, None] + self.direction[:, :, None] + self.step[:, None, :]
         q = q.reshape(q.shape[0], -1)
+        if self.peak is not None:
+            q = torch.cat([q, (self.value + self.peak)[:, None]], dim=1)
         return q if self.landing is None else q + self.landing
 
+    def logits(self) -> torch.Tensor:
+        """The joint sums of the branches before the bound [B, A] (``joint()`` itself where the
+        values are unbounded): what the conservative term of CQL runs over."""
+        return self._sum()
+
     def joint(self) -> torch.Tensor:
-        """All joint Q values [B, 8 * 5]; column ``d * 5 + m`` is Q(s, (d, m))."""
+        """All joint Q values [B, 8 * 5 (+ 1)]; column ``d * 5 + m`` is Q(s, (d, m)), column 40
+        (where there is a peak action) Q(s, peak)."""
         return self._bound(self._sum())
 
     def greedy(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """argmax_a Q(s, a) as (direction [B], step [B])."""
-        if self.landing is None:
+        """argmax_a Q(s, a) among the 40 moves as (direction [B], step [B])."""
+        if self.factorised:
             return self.direction.argmax(dim=1), self.step.argmax(dim=1)
-        a = self._sum().argmax(dim=1)
+        n_moves = self.direction.shape[1] * self.step.shape[1]
+        a = self._sum()[:, :n_moves].argmax(dim=1)
         return a // self.step.shape[1], a % self.step.shape[1]
 
     def greedy_joint(self) -> torch.Tensor:
-        """argmax_a Q(s, a) as joint indices [B] (``direction * 5 + step``)."""
-        d, m = self.greedy()
-        return d * self.step.shape[1] + m
+        """argmax_a Q(s, a) as joint indices [B] (``direction * 5 + step``, or 40: the peak)."""
+        if self.factorised:
+            d, m = self.greedy()
+            return d * self.step.shape[1] + m
+        return self._sum().argmax(dim=1)
 
     def max(self) -> torch.Tensor:
         """max_a Q(s, a) [B] (= Q_s + max_d Q_md + max_m Q_ms for the three branches alone)."""
-        if self.landing is not None:
+        if not self.factorised:
             return self._bound(self._sum().max(dim=1).values)
         return self._bound(
             self.value + self.direction.max(dim=1).values + self.step.max(dim=1).values
         )
 
     def at(self, direction: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
-        """Q(s, (direction, step)) [B] for integer tensors direction [B], step [B]."""
-        q = (
-            self.value
-            + self.direction.gather(1, direction[:, None]).squeeze(1)
-            + self.step.gather(1, step[:, None]).squeeze(1)
-        )
-        if self.landing is not None:
-            joint = direction * self.step.shape[1] + step
-            q = q + self.landing.gather(1, joint[:, None]).squeeze(1)
-        return self._bound(q)
+        """Q(s, (direction, step)) [B] for integer tensors direction [B], step [B] (moves)."""
+        return self.at_joint(direction * self.step.shape[1] + step)
+
+    def at_joint(self, action: torch.Tensor) -> torch.Tensor:
+        """Q(s, a) [B] for joint action indices [B] (the peak action included)."""
+        return self._bound(self._sum().gather(1, action[:, None]).squeeze(1))
 
 
 def td_target(
@@ -264,8 +296,7 @@ def td_target(
     """
     with torch.no_grad():
         if double:
-            d, m = next_online.greedy()
-            bootstrap = next_target.at(d, m)
+            bootstrap = next_target.at_joint(next_online.greedy_joint())
         else:
             bootstrap = next_target.max()
         return reward + gamma * (1.0 - terminal) * bootstrap
@@ -306,11 +337,13 @@ def landing_features(
     position: torch.Tensor,
     location_map: torch.Tensor,
     affordance_map: torch.Tensor | None,
+    peak: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """What each joint action's landing point shows: float32 [B, 40, F].
+    """What each joint action's landing point shows: float32 [B, 40 (+ 1), F].
 
     The landing point is ``position`` [B, 2] (x, y px) moved by the action and kept inside the
-    image (as :func:`vtmodels.rl.explore_env.move`), read at its nearest pixel. Features, in
+    image (as :func:`vtmodels.rl.explore_env.move`), read at its nearest pixel; with ``peak``
+    [B, 2] given, the peak action's landing point, the peak itself, is row 40. Features, in
     order: the affordance map's value in [0, 1] (only when ``affordance_map`` uint8 [B, 88, 88]
     is given), whether the location map [B, 88, 88] has the object there (0/1), and the landing
     point's distance to the centroid of the location map's object pixels, in units of half the
@@ -319,8 +352,10 @@ def landing_features(
     """
     size = location_map.shape[-1]
     b = position.shape[0]
-    offsets = landing_offsets().to(position.device)  # (40, 2)
-    land = (position.float()[:, None, :] + offsets).clamp(0.0, size - 1.0)  # (B, 40, 2)
+    offsets = landing_offsets().to(position.device)[None].expand(b, -1, -1)  # (B, 40, 2)
+    if peak is not None:
+        offsets = torch.cat([offsets, (peak.float() - position.float())[:, None, :]], dim=1)
+    land = (position.float()[:, None, :] + offsets).clamp(0.0, size - 1.0)  # (B, A, 2)
     idx = torch.round(land).long()
     flat = idx[..., 1] * size + idx[..., 0]  # (B, 40)
     fg = (location_map > 0).float().reshape(b, -1)
@@ -341,7 +376,7 @@ def landing_features(
     )
     feats.append((land - centre[:, None, :]).norm(dim=2) / (size / 2.0))
     move = offsets / max(STEP_SIZES_PX)
-    feats += [move[None, :, 0].expand(b, -1), move[None, :, 1].expand(b, -1)]
+    feats += [move[..., 0], move[..., 1]]
     return torch.stack(feats, dim=2)
 
 
@@ -391,6 +426,8 @@ class BranchingQNetwork(nn.Module):
         self.value_head = nn.Linear(config.hidden_dim, 1)
         self.direction_head = nn.Linear(config.hidden_dim, config.n_directions)
         self.step_head = nn.Linear(config.hidden_dim, config.n_steps)
+        if config.peak_action:
+            self.peak_head = nn.Linear(config.hidden_dim, 1)
         if config.landing_branch:
             self.landing_linear = nn.Linear(config.n_landing_features, 1)
             if config.map_prior:
@@ -442,7 +479,8 @@ class BranchingQNetwork(nn.Module):
                 obs["position"],
                 obs["location_map"],
                 obs["affordance_map"] if self.config.has_affordance_map else None,
-            )  # (B, 40, F)
+                obs["peak"] if self.config.peak_action else None,
+            )  # (B, A, F)
         if self.config.map_encoder == "landing":
             assert feats is not None
             summary = torch.cat([feats.mean(dim=1), feats.max(dim=1).values], dim=1)
@@ -461,7 +499,7 @@ class BranchingQNetwork(nn.Module):
             ctx = self.landing_state(h)[:, None, :].expand(-1, feats.shape[1], -1)
             a_land = (
                 self.landing_linear(feats) + self.landing_head(torch.cat([feats, ctx], dim=2))
-            ).squeeze(2)  # (B, 40)
+            ).squeeze(2)  # (B, A)
             landing = a_land - a_land.mean(dim=1, keepdim=True)
         cap = None
         if self.config.bounded:
@@ -476,6 +514,7 @@ class BranchingQNetwork(nn.Module):
             step=a_ms - a_ms.mean(dim=1, keepdim=True),
             landing=landing,
             cap=cap,
+            peak=self.peak_head(h).squeeze(1) if self.config.peak_action else None,
         )
 
 

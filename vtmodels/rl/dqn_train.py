@@ -11,11 +11,21 @@ Two learners share the network and the TD target (:func:`vtmodels.rl.dqn.td_targ
 
       L(theta) = L_TD + alpha * (1/B) sum_b [ log sum_a' exp Q(s_b, a') - Q(s_b, a_b) ]
 
-  the log-sum-exp running over all 40 joint actions and ``a_b`` the logged action. The second
+  the log-sum-exp running over all joint actions (40 moves, and the peak where there is one)
+  and ``a_b`` the logged action. The second
   term pushes down the Q of actions the log rarely took and pulls up the logged ones, so the
   greedy policy's value cannot run away on actions the data never tried: the extrapolation
   error of a plain offline DQN, whose ``max_a'`` over 40 joint actions that a log of a few
   hundred episodes barely covers values its start states far above any return it achieves.
+
+  For a network with bounded values (``DQNConfig.bounded``: ``Q = cap * sigmoid(z)``) the term
+  runs over the unbounded sums ``z`` (:meth:`vtmodels.rl.dqn.BranchQ.logits`), where an action
+  the log did not take can be pushed down without limit, so that the log-sum-exp concentrates
+  on the logged action and its pull fades. Over the bounded values themselves, which all lie in
+  ``[0, cap]`` with ``cap`` about 1.27, the log-sum-exp over 41 actions never concentrates:
+  the term then pulls every logged value with a constant force, about ``alpha / 2`` above its TD
+  target at the balance with the squared TD error, and on sim-vtgp it held the start states'
+  values at the cap (1.269) where the greedy policies' returns were 0.81-0.85.
 """
 
 from __future__ import annotations
@@ -37,7 +47,7 @@ from torch import nn
 from vtdata.atomic import atomic_path, write_text_atomic
 from vtdata.errors import VtError
 from vtmodels.rl.dqn import MODEL_NAME, BranchQ, DQNConfig, build_network, td_target
-from vtmodels.rl.explore_env import N_STEP_SIZES, joint_index
+from vtmodels.rl.explore_env import N_STEP_SIZES
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +140,7 @@ class DQNTrainConfig:
 
 def conservative_term(joint_q: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
     """CQL(H)'s regulariser ``(1/B) sum_b [logsumexp_a Q(s_b, a) - Q(s_b, a_b)]``: a scalar
-    from the joint values ``joint_q`` [B, 40] and the logged joint actions ``action`` [B]."""
+    from the joint values ``joint_q`` [B, A] and the logged joint actions ``action`` [B]."""
     logged = joint_q.gather(1, action[:, None]).squeeze(1)
     return (torch.logsumexp(joint_q, dim=1) - logged).mean()
 
@@ -171,16 +181,15 @@ class DQNLearner:
         return end
 
     def loss(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
-        """TD loss of a batch: keys ``observations``, ``next_observations`` (dicts), ``direction``,
-        ``step`` (int64 [B]), ``rewards``, ``terminals`` and ``timeouts`` (float32 [B])."""
+        """TD loss of a batch: keys ``observations``, ``next_observations`` (dicts), ``action``
+        (joint index, int64 [B]), ``rewards``, ``terminals`` and ``timeouts`` (float32 [B])."""
         obs = self.prepare(batch["observations"])
         nxt = self.prepare(batch["next_observations"])
         reward = batch["rewards"].to(self.device).float()
         terminal = self.ends(batch)
-        d = batch["direction"].to(self.device)
-        m = batch["step"].to(self.device)
+        action = batch["action"].to(self.device)
         branches = self.online(obs)
-        q = branches.at(d, m)
+        q = branches.at_joint(action)
         with torch.no_grad():
             next_target = self.target(nxt)
             next_online = self.online(nxt) if self.train_config.double else next_target
@@ -197,8 +206,7 @@ class DQNLearner:
         metrics = {"td_loss": float(td.detach()), "q_mean": float(q.detach().mean())}
         loss = td
         if self.train_config.algo == "cql":
-            joint = joint_index(d, m)
-            conservative = conservative_term(branches.joint(), joint)
+            conservative = conservative_term(branches.logits(), action)
             loss = td + self.train_config.cql_alpha * conservative
             metrics["conservative"] = float(conservative.detach())
         metrics["loss"] = float(loss.detach())
@@ -281,9 +289,7 @@ def evaluate_offline(learner: DQNLearner, data: Any, index: np.ndarray) -> dict[
         nxt = learner.prepare(b["next_observations"])
         with torch.no_grad():
             learner.online.eval()
-            q = learner.online(obs).at(
-                b["direction"].to(learner.device), b["step"].to(learner.device)
-            )
+            q = learner.online(obs).at_joint(b["action"].to(learner.device))
             y = td_target(
                 b["rewards"].to(learner.device),
                 learner.ends(b),

@@ -4,7 +4,9 @@ An episode is one mass configuration of an object, at one pose in the camera ima
 affordance (``grasp`` or ``push_translate``). It starts with ``n_explorations`` random explorations
 (where a random explorer would try, :meth:`Simulator.sample_exploration`, each tried and scored
 by the simulator); the agent stands at the last of them. Each action moves the manipulation point
-by one of 8 directions and one of 5 step sizes *taken together*; the simulator tries the action at
+by one of 8 directions and one of 5 step sizes *taken together* (and, where the environment
+offers it, a 41st action goes to the state's peak instead: :data:`PEAK_ACTION`, :func:`peak_point`,
+so that a planner can always attempt where its map is highest); the simulator tries the action at
 the new location with the explorer's angle there (:meth:`Simulator.action_angle`: the fixed
 closing axis for a grasp, the inward normal of the nearest face for a push) and scores it
 exactly. The episode ends on success (``terminal``) or when ``budget`` attempts have been spent
@@ -59,7 +61,18 @@ DIRECTION_VECTORS = np.array(
 STEP_SIZES_PX = (3.0, 6.0, 12.0, 20.0, 30.0)
 N_DIRECTIONS = len(DIRECTIONS)
 N_STEP_SIZES = len(STEP_SIZES_PX)
-N_ACTIONS = N_DIRECTIONS * N_STEP_SIZES
+N_MOVES = N_DIRECTIONS * N_STEP_SIZES  # the paper's joint actions
+# One more action where the environment offers it (EnvConfig.peak_action): attempt at the state's
+# peak, the object pixel where its affordance map is highest (what a planner without RL tries),
+# or, for state t, which has no map, the object pixel nearest the object's centroid.
+PEAK_ACTION = N_MOVES
+N_ACTIONS = N_MOVES + 1
+
+
+def n_actions(peak_action: bool) -> int:
+    """How many actions an environment with or without the peak action offers (41 or 40)."""
+    return N_ACTIONS if peak_action else N_MOVES
+
 
 STATES = ("t", "agn", "agn-t")  # T+RL, AGN+RL, AGN-T+RL
 ENV_AFFORDANCES = ("grasp", "push_translate")
@@ -67,12 +80,13 @@ TOUCH_DIMS = {"t": 2 * S.TACTILE_DIM, "agn": len(S.FT_COMPONENTS), "agn-t": 2 * 
 
 
 def joint_index(direction: Any, step: Any) -> Any:
-    """Joint action index ``direction * 5 + step`` (ints, integer arrays or tensors)."""
+    """Joint move index ``direction * 5 + step`` (ints, integer arrays or tensors)."""
     return direction * N_STEP_SIZES + step
 
 
 def split_joint_index(index: Any) -> tuple[Any, Any]:
-    """(direction, step) of a joint index: ``(index // 5, index % 5)``."""
+    """(direction, step) of a joint move index: ``(index // 5, index % 5)`` (the peak action,
+    40, has no direction: it splits to (8, 0), outside the directions)."""
     return index // N_STEP_SIZES, index % N_STEP_SIZES
 
 
@@ -87,15 +101,36 @@ def reward(success: bool, p: int) -> float:
 
 
 def move(point: np.ndarray, action: int) -> np.ndarray:
-    """The location reached from ``point`` (x, y px) by joint ``action``, kept inside the image."""
+    """The location reached from ``point`` (x, y px) by joint move ``action`` (0..39), kept
+    inside the image."""
     d, m = split_joint_index(int(action))
     target = np.asarray(point, dtype=np.float64) + STEP_SIZES_PX[m] * DIRECTION_VECTORS[d]
     return np.clip(target, 0.0, S.IMAGE_SIZE - 1.0).astype(np.float32)
 
 
 def landing_points(point: np.ndarray) -> np.ndarray:
-    """Where each of the 40 joint actions lands from ``point``: float32 [40, 2] (x, y px)."""
-    return np.stack([move(point, a) for a in range(N_ACTIONS)])
+    """Where each of the 40 joint moves lands from ``point``: float32 [40, 2] (x, y px)."""
+    return np.stack([move(point, a) for a in range(N_MOVES)])
+
+
+def peak_point(amap: np.ndarray | None, location_map: np.ndarray) -> np.ndarray:
+    """The state's peak (x, y px), float32 [2]: the pixel where ``amap`` [88, 88] is highest
+    among the location map's object pixels (all pixels where it has none), as the planners
+    without RL choose; without a map (state ``t``), the object pixel nearest the centroid of the
+    object pixels (the image centre where there are none)."""
+    on_object = np.asarray(location_map) > 0
+    if amap is not None:
+        m = np.asarray(amap, dtype=np.float64)
+        if on_object.any():
+            m = np.where(on_object, m, -np.inf)
+        return map_argmax(m)
+    if not on_object.any():
+        c = (S.IMAGE_SIZE - 1) / 2.0
+        return np.array([c, c], dtype=np.float32)
+    rows, cols = np.nonzero(on_object)
+    cx, cy = cols.mean(), rows.mean()
+    best = int(np.argmin((cols - cx) ** 2 + (rows - cy) ** 2))
+    return np.array([cols[best], rows[best]], dtype=np.float32)
 
 
 def affordance_success(affordance: str, action: int, outcome: int) -> bool:
@@ -199,10 +234,13 @@ def touch_vector(state: str, trial: Exploration) -> np.ndarray:
 @dataclass(frozen=True)
 class EnvConfig:
     """``n_explorations``: random explorations before the agent acts (the paper's e).
-    ``budget``: attempts the agent may make before the episode times out."""
+    ``budget``: attempts the agent may make before the episode times out. ``peak_action``: offer
+    a 41st action, an attempt at the state's peak (:func:`peak_point`), beside the paper's 40
+    moves; the observation then carries the peak."""
 
     n_explorations: int = 1
     budget: int = 5
+    peak_action: bool = False
 
 
 @dataclass
@@ -224,6 +262,7 @@ class EpisodeState:
     image: np.ndarray
     location_map: np.ndarray
     explorations: list[Exploration] = field(default_factory=list)
+    peak: np.ndarray | None = None  # the last observation's peak (EnvConfig.peak_action)
     n_attempts: int = 0
     done: bool = False
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
@@ -236,7 +275,9 @@ class ExplorationEnv:
     [88, 88] (map x 255, rounded; omitted for state ``t``), ``location_map`` uint8 [88, 88],
     ``position`` float32 [2] px, ``touch`` float32 [D], ``affordance`` float32 [4], ``attempts``
     float32 scalar (attempts made so far; not stored in a transitions file, whose ``infos/step``
-    holds it).
+    holds it), and with ``EnvConfig.peak_action`` the ``peak`` float32 [2] px (:func:`peak_point`
+    of the state's map: the full-precision map, not its uint8 copy, so that the peak is where a
+    planner without RL would try).
     """
 
     def __init__(
@@ -299,11 +340,19 @@ class ExplorationEnv:
             "affordance": affordance_one_hot(ep.start.affordance),
             "attempts": np.array(ep.n_attempts, dtype=np.float32),
         }
+        amap = None
         if self.state != "t":
             assert self.affordance_fn is not None
             amap = np.asarray(self.affordance_fn(ep.image, ep.explorations, ep.start.affordance))
             obs["affordance_map"] = np.clip(np.rint(amap * 255.0), 0, 255).astype(np.uint8)
+        if self.config.peak_action:
+            ep.peak = peak_point(amap, ep.location_map)
+            obs["peak"] = ep.peak.copy()
         return obs
+
+    @property
+    def n_actions(self) -> int:
+        return n_actions(self.config.peak_action)
 
     def _episode(self) -> EpisodeState:
         if self.episode is None:
@@ -359,15 +408,19 @@ class ExplorationEnv:
         return trial
 
     def step(self, action: int) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        """Move by joint ``action`` and try there. Returns (observation, reward, terminal,
-        timeout, info) with info = {"point", "outcome", "success", "p"}."""
+        """Move by joint ``action`` (or, for :data:`PEAK_ACTION`, go to the last observation's
+        peak) and try there. Returns (observation, reward, terminal, timeout, info) with
+        info = {"point", "outcome", "success", "p"}."""
         ep = self._episode()
         if ep.done:
             raise VtError("the episode has ended: call reset()")
-        if not 0 <= int(action) < N_ACTIONS:
-            raise VtError(f"action {action} is outside 0..{N_ACTIONS - 1}")
-        last = ep.explorations[-1]
-        point = move(last.point, int(action))
+        if not 0 <= int(action) < self.n_actions:
+            raise VtError(f"action {action} is outside 0..{self.n_actions - 1}")
+        if int(action) == PEAK_ACTION:
+            assert ep.peak is not None
+            point = ep.peak
+        else:
+            point = move(ep.explorations[-1].point, int(action))
         trial = self._try_here(ep, point)
         ep.explorations.append(trial)
         ep.n_attempts += 1

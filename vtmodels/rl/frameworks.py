@@ -2,8 +2,10 @@
 
 * The non-RL frameworks ``baseline``, ``agn``, ``agn-t``: one attempt at the argmax of the
   model's map over the object's pixels after the explorations (:func:`non_rl_framework`).
-* The RL frameworks ``t+rl``, ``agn+rl``, ``agn-t+rl``: the DQN's greedy moves from the last
-  exploration (:func:`rl_framework`), with the learnt value of the start state,
+* The RL frameworks ``t+rl``, ``agn+rl``, ``agn-t+rl``: the DQN's greedy actions from the last
+  exploration (:func:`rl_framework`): a move, or where the DQN was trained with it the peak
+  action, an attempt where the state's map is highest (for T+RL, at the object's centroid),
+  with the learnt value of the start state,
   ``V(s_0) = max_a Q(s_0, a)``, beside the discounted return the greedy policy then gets,
   ``G = sum_{p=1..P} gamma^(p-1) r_p`` (the reward and the discount the DQN was trained with;
   P attempts until success or the budget), so an over- or under-estimating learner shows.
@@ -139,7 +141,8 @@ def rl_framework(sim: Any, name: str, run: Path, budget: int) -> Framework:
     loc = location_source(sim, prov.get("location", {"kind": "oracle"}))
     # A time-aware DQN's value is over the budget it was trained for: its episodes run as long.
     budget = learner.config.horizon or budget
-    env = ExplorationEnv(sim, state, loc, amap, EnvConfig(budget=budget))
+    env_cfg = EnvConfig(budget=budget, peak_action=learner.config.peak_action)
+    env = ExplorationEnv(sim, state, loc, amap, env_cfg)
 
     def attempt(start: EpisodeStart) -> Attempt:
         obs = env.reset(start)
@@ -176,6 +179,7 @@ def rl_framework(sim: Any, name: str, run: Path, budget: int) -> Framework:
             "guided_by": prov.get("behaviour_model"),
         },
         "network": learner.config.to_dict(),
+        "actions": learner.config.n_actions,
         "transitions_sha256": tprov.get("sha256"),
         "affordance_model": model,
         "location": prov.get("location"),

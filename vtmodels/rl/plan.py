@@ -12,7 +12,11 @@ One command from a simulated dataset to the six frameworks' success rates:
    (eps-greedy on the map, or random) is rolled in the simulator
    (:func:`vtmodels.rl.rollouts.log_transitions`) on the same poses and explorations, the agn
    states reading the maps of the step-1 models (and the eps-greedy log of state ``t`` following
-   the map of the budget's ``t_behaviour_model``): ``OUT/transitions/STATE.h5``.
+   the map of the budget's ``t_behaviour_model``): ``OUT/transitions/STATE.h5``. Where the
+   affordance runs hold every fold of the setting (a five-fold ``vt eval`` folder), the
+   training configurations' maps are cross-fitted: each is read from the run of the fold that
+   holds that configuration out (:class:`vtmodels.rl.rollouts.CrossFittedMaps`), so that the
+   DQN learns from maps as reliable as the held-out ones it is scored with.
 3. **DQNs.** One offline learner per state (:func:`vtmodels.rl.dqn_train.train_dqn`; the
    budget's ``algo``, CQL by default, or ``PlanConfig.algo``): ``OUT/runs/dqn-STATE``. Steps 2
    and 3 of the three states run in ``jobs`` processes.
@@ -57,7 +61,8 @@ class PlanConfig:
     the fold the affordance models belong to, processes, seed; ``tiny`` builds tiny affordance
     models when they are trained here (smoke tests only); ``location_model``, the location map
     of every framework (default: the simulator's own regions); ``algo``, the offline learner
-    (``cql`` or ``dqn``; default the budget's)."""
+    (``cql`` or ``dqn``; default the budget's); ``cross_fit``, read the DQNs' training maps from
+    the other folds' runs where ``affordance_runs`` holds them (module docstring)."""
 
     budget: PolicyBudget = POLICY_BUDGETS["cpu"]
     fold: int = 0
@@ -71,6 +76,7 @@ class PlanConfig:
     tiny: bool = False
     location_model: str | None = None  # a vt train location run; None: the simulator's regions
     algo: str | None = None  # the offline learner; None: the budget's
+    cross_fit: bool = True  # cross-fitted training maps where the runs hold every fold
 
 
 def find_affordance_runs(root: Path, setting: str, fold: int) -> dict[str, Path]:
@@ -122,6 +128,7 @@ def _state_chain(
     splits: str,
     cfg: PlanConfig,
     n_threads: int,
+    cross_fit: dict[int, str] | None = None,
 ) -> tuple[str, float]:
     """Steps 2 and 3 for one state (runs in a worker process): the transitions, then the DQN.
     Returns the DQN run folder and the seconds it took."""
@@ -153,6 +160,7 @@ def _state_chain(
         splits=splits,
         fold=cfg.fold,
         setting=cfg.setting,
+        cross_fit=cross_fit,
     )
     train = DQNTrainConfig(
         algo=cfg.algo or b.algo,
@@ -201,6 +209,13 @@ def run_plan(
             f"{affordance_runs}: holds no splits.json: pass --splits, the split file the"
             " affordance models were trained with"
         )
+    folds = (
+        fold_runs(Path(affordance_runs), cfg.setting, split_path)
+        if affordance_runs is not None and cfg.cross_fit
+        else None
+    )
+    if folds is not None:
+        tell(f"cross-fitted training maps: the runs of folds {', '.join(map(str, sorted(folds)))}")
     t1 = time.perf_counter()
     tell(f"logging transitions and training the DQNs of states {', '.join(STATES)}")
     jobs = max(1, min(cfg.jobs, len(STATES)))
@@ -215,6 +230,9 @@ def run_plan(
             str(split_path),
             cfg,
             n_threads,
+            None
+            if folds is None or STATE_MODEL[s] is None
+            else {f: str(runs[str(STATE_MODEL[s])]) for f, runs in folds.items()},
         )
         for s in STATES
     }
@@ -262,6 +280,7 @@ def run_plan(
                     "jobs": cfg.jobs,
                     "affordance_runs": {k: str(v) for k, v in models.items()},
                     "dqn_runs": {FRAMEWORK[s]: str(dqn_runs[s]) for s in STATES},
+                    "cross_fit_folds": None if folds is None else sorted(folds),
                     "seconds": seconds,
                 }
             },
@@ -269,6 +288,21 @@ def run_plan(
             progress=progress,
         )
     return results
+
+
+def fold_runs(root: Path, setting: str, splits: Path) -> dict[int, dict[str, Path]] | None:
+    """The affordance runs of every fold of ``setting`` in a ``vt eval`` folder ``root``
+    (``runs/MODEL/SETTING/foldF``; fold -> model -> run), or None when a fold is missing (then
+    the DQNs read the fold's own maps)."""
+    from vtdata.splits import load_splits
+
+    out: dict[int, dict[str, Path]] = {}
+    for f in range(load_splits(splits).n_folds):
+        runs = {m: root / "runs" / m / setting / f"fold{f}" for m in NON_RL}
+        if not all((r / "checkpoint.json").is_file() for r in runs.values()):
+            return None
+        out[f] = runs
+    return out
 
 
 def _model_run(models: dict[str, Path], state: str) -> str | None:

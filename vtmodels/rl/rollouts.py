@@ -22,7 +22,7 @@ from vtdata import schema as S
 from vtdata.errors import VtError
 from vtmodels.rl.explore_env import (
     DIRECTIONS,
-    N_ACTIONS,
+    PEAK_ACTION,
     STATES,
     STEP_SIZES_PX,
     EnvConfig,
@@ -30,6 +30,7 @@ from vtmodels.rl.explore_env import (
     ExplorationEnv,
     landing_points,
     map_value_at,
+    n_actions,
     simulator_of,
 )
 from vtmodels.rl.transitions import TransitionLog, write_transitions
@@ -47,20 +48,29 @@ class BehaviourPolicy(Protocol):
     def __call__(self, obs: Mapping[str, np.ndarray], rng: np.random.Generator) -> int: ...
 
 
+def uniform_action(obs: Mapping[str, np.ndarray], rng: np.random.Generator) -> int:
+    """A uniform draw over the observation's actions: the 40 moves, and the peak action where
+    the observation carries a peak."""
+    return int(rng.integers(n_actions("peak" in obs)))
+
+
 class RandomPolicy:
-    """Uniform over the 40 joint actions."""
+    """Uniform over the joint actions (40 moves, and the peak action where there is one)."""
 
     name = "random"
 
     def __call__(self, obs: Mapping[str, np.ndarray], rng: np.random.Generator) -> int:
-        return int(rng.integers(N_ACTIONS))
+        return uniform_action(obs, rng)
 
 
 class MapGreedyPolicy:
     """Moves to the landing point with the highest affordance-map value among those on the
-    object (the location map's foreground; all of them where none is); ties are broken at
-    random. The map is the observation's, else ``map_fn()``'s (a map the state does not carry,
-    such as an AGN-T map guiding the log of state ``t``), else the location foreground."""
+    object (the location map's foreground; all of them where none is), the peak action's point
+    (the observation's ``peak``) among them where there is one, which wins its ties; other ties
+    are broken at random. The map is the observation's, else ``map_fn()``'s (a map the state
+    does not carry, such as an AGN-T map guiding the log of state ``t``), else the location
+    foreground. With a map of its own the state's peak is that map's highest object pixel, so
+    the policy then always takes the peak action: where the planner without RL would try."""
 
     name = "map-greedy"
 
@@ -69,6 +79,8 @@ class MapGreedyPolicy:
 
     def __call__(self, obs: Mapping[str, np.ndarray], rng: np.random.Generator) -> int:
         points = landing_points(obs["position"])
+        if "peak" in obs:
+            points = np.concatenate([points, np.asarray(obs["peak"], np.float32)[None]])
         on_object = obs["location_map"] > 0
         if "affordance_map" in obs:
             amap = obs["affordance_map"]
@@ -81,6 +93,8 @@ class MapGreedyPolicy:
         if landed.any():
             values = np.where(landed, values, -np.inf)
         best = np.flatnonzero(values >= values.max() - 1e-9)
+        if "peak" in obs and PEAK_ACTION in best:
+            return PEAK_ACTION
         return int(rng.choice(best))
 
 
@@ -99,7 +113,7 @@ class EpsilonGreedyPolicy:
 
     def __call__(self, obs: Mapping[str, np.ndarray], rng: np.random.Generator) -> int:
         if rng.random() < self.epsilon:
-            return int(rng.integers(N_ACTIONS))
+            return uniform_action(obs, rng)
         return int(self.greedy(obs, rng))
 
 
@@ -137,7 +151,7 @@ def roll_transitions(
     progress: Callable[[int, int], None] | None = None,
 ) -> TransitionLog:
     """Roll ``policy`` from every start; returns the rows in memory."""
-    log = TransitionLog(state=env.state)
+    log = TransitionLog(state=env.state, peak_action=env.config.peak_action)
     for i, start in enumerate(starts):
         roll_episode(env, start, policy, log)
         if progress is not None:
@@ -292,7 +306,9 @@ class TransitionsConfig:
     ``policy``: ``random``, or ``eps-greedy`` (uniform with probability ``epsilon``, else the
     greedy action of ``dqn_run`` when given, else :class:`MapGreedyPolicy` over the state's map
     or, for state ``t``, the map of ``behaviour_model`` when given). The file's ``epsilon``
-    attribute is ``epsilon`` for eps-greedy and 1.0 for random (a uniform action every step)."""
+    attribute is ``epsilon`` for eps-greedy and 1.0 for random (a uniform action every step).
+    ``peak_action``: the episodes offer the peak action beside the 40 moves
+    (:class:`vtmodels.rl.explore_env.EnvConfig`); ``False``: the paper's 40 moves alone."""
 
     state: str = "agn-t"
     policy: str = "random"
@@ -302,12 +318,90 @@ class TransitionsConfig:
     budget: int = 5
     affordances: tuple[str, ...] | None = None
     seed: int = 0
+    peak_action: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
         d["n_explorations"] = list(self.n_explorations)
         d["affordances"] = None if self.affordances is None else list(self.affordances)
         return d
+
+
+class CrossFittedMaps:
+    """An affordance-map source whose map for an episode comes from a model that was not trained
+    on the episode's configuration: ``by_config[config]`` where it has one (the run of another
+    fold, which holds that configuration out), else ``default`` (the fold's own model, whose
+    test configurations these are). The DQN then learns from maps as (un)reliable as the ones
+    it meets on held-out configurations; maps of the fold's own model on its training
+    configurations are in-sample, sharper than any it will be scored on. Everything but the map
+    (name, modality, meta) is ``default``'s."""
+
+    def __init__(self, default: Any, by_config: Mapping[str, Any]) -> None:
+        self.default = default
+        self.by_config = dict(by_config)
+        self.env: ExplorationEnv | None = None
+        self.name, self.modality, self.meta = default.name, default.modality, default.meta
+
+    def answers(self, affordance: str) -> bool:
+        models = [self.default, *self.by_config.values()]
+        return all(m.answers(affordance) for m in models)
+
+    def training(self) -> dict[str, Any]:
+        return dict(self.default.training())
+
+    def __call__(self, image: np.ndarray, explorations: Any, affordance: str) -> np.ndarray:
+        assert self.env is not None and self.env.episode is not None
+        model = self.by_config.get(self.env.episode.start.config_name, self.default)
+        return np.asarray(model(image, explorations, affordance))
+
+
+def cross_fitted_maps(
+    default: Any,
+    runs: Mapping[int, str | os.PathLike[str]],
+    splits_path: str | os.PathLike[str],
+    setting: str,
+    fold: int,
+) -> tuple[CrossFittedMaps, dict[str, Any]]:
+    """:class:`CrossFittedMaps` from the runs of the other folds (``runs[f]``: the same model
+    kind trained on ``setting`` fold ``f`` of the split at ``splits_path``): each training
+    configuration of ``fold`` is mapped by the run of the fold that holds it out. Every run is
+    checked against its checkpoint (model, modality, split, setting, fold). Returns the source
+    and its provenance."""
+    from vtdata.splits import load_splits
+    from vtmodels.rl.explore_env import ModelAffordanceMap
+
+    splits = load_splits(splits_path)
+    own = set(splits.fold(setting, fold).test_configs)
+    by_config: dict[str, Any] = {}
+    prov: dict[str, Any] = {}
+    for f, run in sorted(runs.items()):
+        if f == fold:
+            continue
+        model = ModelAffordanceMap.from_run(run)
+        meta = model.meta
+        want = (default.name, default.modality, splits.sha256, setting, f)
+        got = (
+            model.name,
+            model.modality,
+            meta.get("split_sha256"),
+            meta.get("setting"),
+            None if meta.get("fold") is None else int(meta["fold"]),
+        )
+        if got != want:
+            raise VtError(
+                f"{run}: a cross-fitting run must be {want[0]!r} ({want[1]}) trained on "
+                f"{setting} fold {f} of split {splits.sha256[:12]}; it is {got[0]!r} "
+                f"({got[1]}) on {got[3]} fold {got[4]} of split {str(got[2])[:12]}"
+            )
+        configs = [c for c in splits.fold(setting, f).test_configs if c not in own]
+        for c in configs:
+            by_config[c] = model
+        prov[str(f)] = {
+            "run": str(Path(run).resolve()),
+            "weights_sha256": meta.get("weights_sha256"),
+            "configs": configs,
+        }
+    return CrossFittedMaps(default, by_config), prov
 
 
 def dqn_greedy(run: str | os.PathLike[str]) -> Callable[[Mapping[str, np.ndarray], Any], int]:
@@ -331,12 +425,15 @@ def log_transitions(
     splits: str | os.PathLike[str] | None = None,
     fold: int = 0,
     setting: str = "seen",
+    cross_fit: Mapping[int, str | os.PathLike[str]] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Roll a behaviour policy in the simulator of a ``vt simulate`` dataset and write the
     transitions file ``out`` (see the module docstring). Returns ``out``.
     ``behaviour_model``: for eps-greedy in state ``t``, an affordance run (``vt train agn``)
-    whose map the greedy moves follow though the state does not show it."""
+    whose map the greedy moves follow though the state does not show it. ``cross_fit``: runs
+    of the affordance model on the split's other folds (fold -> run), from which the training
+    configurations' maps are read (:class:`CrossFittedMaps`); needs ``splits``."""
     from vtdata.store import file_sha256, load_dataset
     from vtmodels.rl.explore_env import ENV_AFFORDANCES, ModelAffordanceMap
 
@@ -351,6 +448,11 @@ def log_transitions(
     sim = simulator_of(ds)
     amap = affordance_source(cfg.state, affordance_model)
     held = held_out_configs(ds, sha, splits, fold, setting, [amap.meta] if amap else [])
+    fitted, cross_prov = None, None
+    if cross_fit:
+        if amap is None or splits is None:
+            raise VtError("cross-fitted maps need a state with a map and the --splits file")
+        fitted, cross_prov = cross_fitted_maps(amap, cross_fit, splits, setting, fold)
     possible = [a for a in ENV_AFFORDANCES if S.AFFORDANCE_RULES[a][0] in sim.actions]
     affordances = list(cfg.affordances) if cfg.affordances is not None else possible
     bad = [a for a in affordances if a not in possible or (amap and not amap.answers(a))]
@@ -364,9 +466,15 @@ def log_transitions(
         sim,
         cfg.state,
         location_source(sim, spec),
-        amap,
-        EnvConfig(n_explorations=min(cfg.n_explorations), budget=cfg.budget),
+        fitted or amap,
+        EnvConfig(
+            n_explorations=min(cfg.n_explorations),
+            budget=cfg.budget,
+            peak_action=cfg.peak_action,
+        ),
     )
+    if fitted is not None:
+        fitted.env = env
     policy: BehaviourPolicy
     guide = None
     if behaviour_model is not None:
@@ -417,6 +525,7 @@ def log_transitions(
             "weights_sha256": amap.meta.get("weights_sha256"),
             **amap.training(),
         },
+        "cross_fit": cross_prov,
         "location": spec,
         "dqn_run": None if dqn_run is None else str(Path(dqn_run).resolve()),
         "behaviour_model": None
@@ -431,6 +540,7 @@ def log_transitions(
             "budget": cfg.budget,
             "step_sizes_px": list(STEP_SIZES_PX),
             "directions": list(DIRECTIONS),
+            "peak_action": cfg.peak_action,
         },
     }
     from vtmodels.rl.location import N_REGIONS
@@ -450,12 +560,14 @@ def log_transitions(
 __all__ = [
     "POLICIES",
     "BehaviourPolicy",
+    "CrossFittedMaps",
     "EpsilonGreedyPolicy",
     "HeldOut",
     "MapGreedyPolicy",
     "RandomPolicy",
     "TransitionsConfig",
     "affordance_source",
+    "cross_fitted_maps",
     "episode_starts",
     "held_out_configs",
     "location_source",

@@ -6,8 +6,9 @@ and D4RL / Minari use them, so the data moves to those libraries with plain h5py
 
     /observations/<key>       the state s_t, one array per key (see below)
     /next_observations/<key>  the state s_{t+1} (zeros where terminals = 1, as d3rlpy pads)
-    /actions                  int64 [N]      joint index  direction * 5 + step
-    /action_pair              int64 [N, 2]   (direction, step): DIRECTIONS x STEP_SIZES_PX
+    /actions                  int64 [N]      joint index  direction * 5 + step, or 40: the peak
+    /action_pair              int64 [N, 2]   (direction, step): DIRECTIONS x STEP_SIZES_PX;
+                                             (-1, -1) for the peak action
     /rewards                  float32 [N]    1 + 1/(1+e^p) on success at the p-th attempt, else 0
     /terminals                float32 [N]    1.0 where the attempt succeeded (episode ends)
     /timeouts                 float32 [N]    1.0 where the budget ran out (cut, not absorbing)
@@ -27,12 +28,15 @@ and D4RL / Minari use them, so the data moves to those libraries with plain h5py
 Observation keys: ``affordance_map`` uint8 [N, 88, 88] (map x 255; absent for state ``t``),
 ``location_map`` uint8 [N, 88, 88] (0 background, 1.. object regions), ``position`` float32
 [N, 2] px, ``touch`` float32 [N, D] (D = 96 tactile temporal differences, or 6 F/T for state
-``agn``), ``affordance`` float32 [N, 4] one-hot over schema.AFFORDANCES.
+``agn``), ``affordance`` float32 [N, 4] one-hot over schema.AFFORDANCES, and in a file logged with
+the peak action (attribute ``peak_action`` = 1) ``peak`` float32 [N, 2] px, the point action 40
+goes to (:func:`vtmodels.rl.explore_env.peak_point`).
 
 Root attributes: ``vt_transitions``, ``state``, ``policy``, ``epsilon`` (the behaviour's share
 of uniform actions: 1.0 for ``random``; absent in files written before it), ``n_location_classes``,
 ``observation_keys`` (JSON list, the order of d3rlpy's tuple observation), ``directions``,
-``step_sizes_px`` and ``provenance`` (JSON).
+``step_sizes_px``, ``peak_action`` (absent in files written before it: the 40 moves alone) and
+``provenance`` (JSON).
 
 For d3rlpy: ``MDPDataset(**d3rlpy_arrays(path))`` (tuple observations, d3rlpy >= 2.4). d3rlpy
 keeps no next observations, so it cannot use the last row of an episode cut by a timeout (it has
@@ -58,11 +62,12 @@ from vtdata.atomic import atomic_path
 from vtdata.errors import VtDataError, VtError
 from vtmodels.rl.explore_env import (
     DIRECTIONS,
-    N_ACTIONS,
+    PEAK_ACTION,
     STATES,
     STEP_SIZES_PX,
     TOUCH_DIMS,
     EpisodeStart,
+    n_actions,
     split_joint_index,
 )
 
@@ -72,13 +77,16 @@ FORMAT_VERSION = 1
 _STR = h5py.string_dtype("utf-8")
 
 
-def observation_keys(state: str) -> tuple[str, ...]:
+def observation_keys(state: str, peak_action: bool = False) -> tuple[str, ...]:
     """Observation arrays of a state kind, in the file's (and d3rlpy's tuple) order."""
     maps = ("affordance_map",) if state != "t" else ()
-    return (*maps, "location_map", "position", "touch", "affordance")
+    peak = ("peak",) if peak_action else ()
+    return (*maps, "location_map", "position", "touch", "affordance", *peak)
 
 
-def observation_spec(state: str) -> dict[str, tuple[tuple[int, ...], str]]:
+def observation_spec(
+    state: str, peak_action: bool = False
+) -> dict[str, tuple[tuple[int, ...], str]]:
     """Per-row shape and dtype of every observation key of ``state``."""
     spec = {
         "affordance_map": ((S.IMAGE_SIZE, S.IMAGE_SIZE), "uint8"),
@@ -86,8 +94,9 @@ def observation_spec(state: str) -> dict[str, tuple[tuple[int, ...], str]]:
         "position": ((2,), "float32"),
         "touch": ((TOUCH_DIMS[state],), "float32"),
         "affordance": ((len(S.AFFORDANCES),), "float32"),
+        "peak": ((2,), "float32"),
     }
-    return {k: spec[k] for k in observation_keys(state)}
+    return {k: spec[k] for k in observation_keys(state, peak_action)}
 
 
 @dataclass
@@ -95,6 +104,7 @@ class TransitionLog:
     """Rows collected in memory, in the file's layout (see module docstring)."""
 
     state: str
+    peak_action: bool = False
     observations: dict[str, list[np.ndarray]] = field(default_factory=dict)
     next_observations: dict[str, list[np.ndarray]] = field(default_factory=dict)
     actions: list[int] = field(default_factory=list)
@@ -118,7 +128,7 @@ class TransitionLog:
         timeout: bool,
         info: Mapping[str, Any],
     ) -> None:
-        for k in observation_keys(self.state):
+        for k in observation_keys(self.state, self.peak_action):
             self.observations.setdefault(k, []).append(np.asarray(obs[k]))
             nxt = np.zeros_like(np.asarray(obs[k])) if terminal else np.asarray(next_obs[k])
             self.next_observations.setdefault(k, []).append(nxt)
@@ -165,7 +175,9 @@ def write_transitions(
     ids = np.arange(len(log.episodes), dtype=np.int64)
     actions = np.asarray(log.actions, dtype=np.int64)
     direction, step = split_joint_index(actions)
-    spec = observation_spec(log.state)
+    peak = actions == PEAK_ACTION
+    direction, step = np.where(peak, -1, direction), np.where(peak, -1, step)
+    spec = observation_spec(log.state, log.peak_action)
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as h:
         h.attrs["vt_transitions"] = FORMAT_VERSION
         h.attrs["state"] = log.state
@@ -176,6 +188,7 @@ def write_transitions(
         h.attrs["observation_keys"] = json.dumps(list(spec))
         h.attrs["directions"] = json.dumps(list(DIRECTIONS))
         h.attrs["step_sizes_px"] = json.dumps(list(STEP_SIZES_PX))
+        h.attrs["peak_action"] = int(log.peak_action)
         h.attrs["provenance"] = json.dumps(dict(provenance), sort_keys=True)
         for group, source in (
             ("observations", log.observations),
@@ -258,12 +271,20 @@ class Transitions:
             raise VtError(f"{self.path}: no mask/{part}; expected one of {sorted(self.masks)}")
         return np.flatnonzero(np.isin(self.episode_ids, self.masks[part]))
 
+    @property
+    def peak_action(self) -> bool:
+        """Whether the episodes were logged with the peak action (41 actions, else 40)."""
+        return "peak" in self.observations
+
+    @property
+    def n_actions(self) -> int:
+        return n_actions(self.peak_action)
+
     def batch(self, rows: np.ndarray) -> dict[str, Any]:
         """Rows as tensors: observations / next_observations dicts (with ``attempts``, the
-        attempts made before the state, from ``infos/step``), direction, step, rewards,
+        attempts made before the state, from ``infos/step``), the joint action, rewards,
         terminals, timeouts (what :meth:`vtmodels.rl.dqn_train.DQNLearner.loss` takes)."""
         rows = np.asarray(rows, dtype=np.int64)
-        direction, step = split_joint_index(self.actions[rows])
         attempts = self.steps[rows].astype(np.float32)  # attempts made before the row's action
         return {
             "observations": {
@@ -274,8 +295,7 @@ class Transitions:
                 **{k: torch.from_numpy(v[rows]) for k, v in self.next_observations.items()},
                 "attempts": torch.from_numpy(attempts + 1.0),
             },
-            "direction": torch.from_numpy(np.ascontiguousarray(direction)),
-            "step": torch.from_numpy(np.ascontiguousarray(step)),
+            "action": torch.from_numpy(np.ascontiguousarray(self.actions[rows])),
             "rewards": torch.from_numpy(self.rewards[rows]),
             "terminals": torch.from_numpy(self.terminals[rows]),
             "timeouts": torch.from_numpy(self.timeouts[rows]),
@@ -313,6 +333,7 @@ class Transitions:
             bounded=True,
             map_prior=has_map,
             horizon=self.budget,
+            peak_action=self.peak_action,
         )
         base.update(overrides)
         return DQNConfig(**base)
@@ -329,6 +350,11 @@ class Transitions:
             raise VtError(
                 f"{self.path}: /observations/touch has {self.touch.shape[1]} values per row, "
                 f"the DQN config expects touch_dim={cfg.touch_dim}"
+            )
+        if cfg.peak_action != self.peak_action:
+            raise VtError(
+                f"{self.path}: the episodes were logged with {self.n_actions} actions, the DQN "
+                f"config has {n_actions(cfg.peak_action)} (peak_action={cfg.peak_action})"
             )
         if cfg.horizon is not None and self.budget not in (None, cfg.horizon):
             raise VtError(
@@ -386,7 +412,8 @@ def load_transitions(path: str | os.PathLike[str]) -> Transitions:
                     "attribute step_sizes_px",
                     f"is {logged}, this vt moves by {list(STEP_SIZES_PX)} px",
                 )
-            spec = observation_spec(state)
+            peak = bool(int(attrs.get("peak_action", 0)))
+            spec = observation_spec(state, peak)
             arrays: dict[str, np.ndarray] = {}
             for group in ("observations", "next_observations"):
                 for k in spec:
@@ -425,8 +452,9 @@ def load_transitions(path: str | os.PathLike[str]) -> Transitions:
                     f"is {arr.dtype} {arr.shape[1:]} per row, expected {dtype} {shape}",
                 )
     actions = arrays["actions"]
-    if actions.size and (actions.min() < 0 or actions.max() >= N_ACTIONS):
-        raise _bad(path, "/actions", f"holds values outside 0..{N_ACTIONS - 1}")
+    n_act = n_actions(peak)
+    if actions.size and (actions.min() < 0 or actions.max() >= n_act):
+        raise _bad(path, "/actions", f"holds values outside 0..{n_act - 1}")
     terminals = arrays["terminals"].astype(np.float32)
     timeouts = arrays["timeouts"].astype(np.float32)
     if np.any((terminals > 0) & (timeouts > 0)):
