@@ -113,6 +113,24 @@ def test_state_t_peaks_at_the_object_centroid() -> None:
     assert obs["peak"].tolist() == [43.0, 43.0]
     _, _, terminal, _, info = env.step(PEAK_ACTION)
     assert info["point"].tolist() == [43.0, 43.0] and terminal  # column 43 is cell 1
+    # A push: the outline pixel whose push line passes nearest the centroid. The fake pushes
+    # along +x everywhere, so the line's distance is |row - 43.5|: rows 43 and 44 at 0.5, and
+    # the first outline pixel of row 43 is its left end, column 24.
+    obs = env.reset(EpisodeStart("bar/w1", np.array([44.0, 44.0, 0.0]), "push_translate", seed=2))
+    assert obs["peak"].tolist() == [24.0, 43.0]
+
+
+def test_the_centroid_peak_of_a_push_is_on_the_outline_by_hand() -> None:
+    from vtmodels.rl.explore_env import peak_point
+
+    loc = rectangle()  # columns 20..46, rows 30..50, centroid (33, 40)
+    # Pushing straight down (angle pi / 2): the line x = const passes through the centroid at
+    # column 33; of the outline pixels there, the top edge (row 30) comes first.
+    assert peak_point(None, loc, "push_translate", lambda p: np.pi / 2).tolist() == [33.0, 30.0]
+    # Pushing right (angle 0): row 40, the left edge.
+    assert peak_point(None, loc, "push_translate", lambda p: 0.0).tolist() == [20.0, 40.0]
+    # push_cw along +x maximises tau = -(y - 40): the top row, first column.
+    assert peak_point(None, loc, "push_cw", lambda p: 0.0).tolist() == [20.0, 30.0]
 
 
 def test_q_of_the_peak_action_is_the_value_plus_its_terms() -> None:

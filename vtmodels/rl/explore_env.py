@@ -64,7 +64,7 @@ N_STEP_SIZES = len(STEP_SIZES_PX)
 N_MOVES = N_DIRECTIONS * N_STEP_SIZES  # the paper's joint actions
 # One more action where the environment offers it (EnvConfig.peak_action): attempt at the state's
 # peak, the object pixel where its affordance map is highest (what a planner without RL tries),
-# or, for state t, which has no map, the object pixel nearest the object's centroid.
+# or, for state t, which has no map, the best object pixel by the centroid rule (peak_point).
 PEAK_ACTION = N_MOVES
 N_ACTIONS = N_MOVES + 1
 
@@ -113,11 +113,21 @@ def landing_points(point: np.ndarray) -> np.ndarray:
     return np.stack([move(point, a) for a in range(N_MOVES)])
 
 
-def peak_point(amap: np.ndarray | None, location_map: np.ndarray) -> np.ndarray:
+def peak_point(
+    amap: np.ndarray | None,
+    location_map: np.ndarray,
+    affordance: str = "grasp",
+    angle_at: Callable[[np.ndarray], float] | None = None,
+) -> np.ndarray:
     """The state's peak (x, y px), float32 [2]: the pixel where ``amap`` [88, 88] is highest
     among the location map's object pixels (all pixels where it has none), as the planners
-    without RL choose; without a map (state ``t``), the object pixel nearest the centroid of the
-    object pixels (the image centre where there are none)."""
+    without RL choose. Without a map (state ``t``), the best object pixel by the ``centroid``
+    rule of the reference rows (:func:`vtmodels.evaluation.reference.centroid_scores`, with the
+    centroid of the location map's object pixels): for a grasp the pixel nearest the centroid,
+    for a push the outline pixel (an object pixel beside the background) whose push line, along
+    ``angle_at(point)`` (the explorer's angle there), passes nearest the centroid (for
+    ``push_translate``) or turns it most (``push_cw``, ``push_ccw``); ties go to the first pixel
+    in row order. The image centre where there is no object."""
     on_object = np.asarray(location_map) > 0
     if amap is not None:
         m = np.asarray(amap, dtype=np.float64)
@@ -127,10 +137,25 @@ def peak_point(amap: np.ndarray | None, location_map: np.ndarray) -> np.ndarray:
     if not on_object.any():
         c = (S.IMAGE_SIZE - 1) / 2.0
         return np.array([c, c], dtype=np.float32)
+    from vtmodels.evaluation.reference import centroid_scores
+
     rows, cols = np.nonzero(on_object)
-    cx, cy = cols.mean(), rows.mean()
-    best = int(np.argmin((cols - cx) ** 2 + (rows - cy) ** 2))
-    return np.array([cols[best], rows[best]], dtype=np.float32)
+    centre = np.array([cols.mean(), rows.mean()])
+    candidates = on_object
+    if affordance != "grasp":
+        padded = np.pad(on_object, 1)
+        inner = padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
+        candidates = on_object & ~inner
+        rows, cols = np.nonzero(candidates)
+    points = np.stack([cols, rows], axis=1).astype(np.float64)
+    if affordance == "grasp" or angle_at is None:
+        angles = np.zeros(points.shape[0])
+    else:
+        angles = np.array([angle_at(p) for p in points], dtype=np.float64)
+    scores = centroid_scores(
+        points, angles, np.repeat(centre[None], points.shape[0], axis=0), [affordance] * len(points)
+    )
+    return points[int(np.argmax(scores))].astype(np.float32)
 
 
 def affordance_success(affordance: str, action: int, outcome: int) -> bool:
@@ -346,7 +371,11 @@ class ExplorationEnv:
             amap = np.asarray(self.affordance_fn(ep.image, ep.explorations, ep.start.affordance))
             obs["affordance_map"] = np.clip(np.rint(amap * 255.0), 0, 255).astype(np.uint8)
         if self.config.peak_action:
-            ep.peak = peak_point(amap, ep.location_map)
+
+            def angle_at(point: np.ndarray) -> float:
+                return self.sim.action_angle(ep.object_name, ep.start.pose, ep.action, point)
+
+            ep.peak = peak_point(amap, ep.location_map, ep.start.affordance, angle_at)
             obs["peak"] = ep.peak.copy()
         return obs
 
