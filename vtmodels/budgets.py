@@ -65,8 +65,9 @@ class PolicyBudget:
     training budget of the affordance models when they are trained there (:data:`BUDGETS`),
     ``transition_poses`` random poses per configuration logged for each DQN by the
     ``behaviour`` policy (``random``, or ``eps-greedy``: a uniform action with probability
-    ``epsilon``, else the move to the best landing point on the object by the state's map, and
-    for state ``t``, which has none, by the map of ``t_behaviour_model``), the DQN's
+    ``epsilon``, else the peak action, the attempt at the state's map's highest object pixel, and
+    for state ``t``, which has no map, the landing point (the peak's among them) that the map of
+    ``t_behaviour_model`` rates highest), the DQN's
     ``dqn_updates`` (None: ``dqn_epochs`` passes over the transitions) at ``input_pool`` with the
     learner ``algo`` (``cql`` with ``cql_alpha``, or ``dqn``), and at least ``min_episodes``
     attempts per (framework, affordance, explorations) cell."""
