@@ -261,6 +261,9 @@ def test_plan_cross_fits_the_training_maps_of_a_five_fold_folder(
     said: list[str] = []
     res = run_plan(vtgp, out, cfg, affordance_runs=root, say=said.append)
     assert res["run"]["plan"]["cross_fit_folds"] == [0, 1, 2, 3, 4]
+    # Every RL row names the runs its training maps came from.
+    assert set(res["frameworks"]["agn-t+rl"]["cross_fit"]) == {"1", "2", "3", "4"}
+    assert res["frameworks"]["t+rl"]["cross_fit"] is None
     assert any("cross-fitted training maps" in s for s in said)
     for state, model in (("agn", "agn"), ("agn-t", "agn-t")):
         prov = load_transitions(out / "transitions" / f"{state}.h5").provenance()["provenance"]

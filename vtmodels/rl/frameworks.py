@@ -182,6 +182,7 @@ def rl_framework(sim: Any, name: str, run: Path, budget: int) -> Framework:
         "actions": learner.config.n_actions,
         "transitions_sha256": tprov.get("sha256"),
         "affordance_model": model,
+        "cross_fit": prov.get("cross_fit"),
         "location": prov.get("location"),
     }
     return Framework(name, attempt, affs, out)
