@@ -5,14 +5,13 @@ and the transitions file that records it (plain h5py, and refusals)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import h5py
 import numpy as np
 import pytest
 import torch
 
-from tests.test_transitions import FakeSimulator, constant_map
+from tests.test_transitions import FakeSimulator, constant_map, write_log
 from vtdata.errors import VtDataError, VtError
 from vtmodels.rl.dqn import BranchQ, DQNConfig, build_network, landing_features, td_target
 from vtmodels.rl.explore_env import (
@@ -29,10 +28,8 @@ from vtmodels.rl.rollouts import (
     EpsilonGreedyPolicy,
     MapGreedyPolicy,
     RandomPolicy,
-    episode_starts,
-    roll_transitions,
 )
-from vtmodels.rl.transitions import load_transitions, write_transitions
+from vtmodels.rl.transitions import load_transitions
 
 
 def rectangle() -> np.ndarray:
@@ -234,23 +231,10 @@ def test_map_greedy_takes_the_peak_of_its_own_map() -> None:
     assert max(eps(obs, rng) for _ in range(2000)) == PEAK_ACTION
 
 
-def write_peak_log(tmp_path: Path, policy: Any = None) -> Path:
-    sim = FakeSimulator()
-    env = ExplorationEnv(
-        sim, "agn", oracle_location_map(sim), constant_map, EnvConfig(budget=3, peak_action=True)
-    )
-    starts = episode_starts(sim.config_names, sim.sample_pose, ["grasp"], 3, [1, 2], 0)
-    log = roll_transitions(env, starts, policy or EpsilonGreedyPolicy(MapGreedyPolicy(), 0.5))
-    return write_transitions(
-        log,
-        tmp_path / "agn.h5",
-        config_names=sim.config_names,
-        test_configs=["bar/w3"],
-        policy="eps-greedy",
-        n_location_classes=5,
-        provenance={"simulator": "fake", "env": {"budget": 3}},
-        epsilon=0.5,
-    )
+def write_peak_log(tmp_path: Path) -> Path:
+    """A log of state agn with the peak action, half its actions map-greedy (the peak)."""
+    policy = EpsilonGreedyPolicy(MapGreedyPolicy(), 0.5)
+    return write_log(tmp_path, "agn", policy=policy, peak_action=True)
 
 
 def test_the_transitions_file_records_the_peak_action(tmp_path: Path) -> None:

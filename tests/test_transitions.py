@@ -112,14 +112,20 @@ def constant_map(image: np.ndarray, explorations: Any, affordance: str) -> np.nd
     return np.tile(np.linspace(0, 1, S.IMAGE_SIZE, dtype=np.float32), (S.IMAGE_SIZE, 1))
 
 
-def make_log(state: str = "t", n_poses: int = 3, seed: int = 0, policy: Any = None) -> Any:
+def make_log(
+    state: str = "t",
+    n_poses: int = 3,
+    seed: int = 0,
+    policy: Any = None,
+    peak_action: bool = False,
+) -> Any:
     sim = FakeSimulator()
     env = ExplorationEnv(
         sim,
         state,
         oracle_location_map(sim),
         affordance_map=None if state == "t" else constant_map,
-        config=EnvConfig(budget=4),
+        config=EnvConfig(budget=4, peak_action=peak_action),
     )
     starts = episode_starts(sim.config_names, sim.sample_pose, ["grasp"], n_poses, [1, 2], seed)
     return sim, roll_transitions(env, starts, policy or RandomPolicy())
