@@ -159,7 +159,7 @@ def transitions_cmd(
         True,
         "--peak/--no-peak",
         help="Offer a 41st action beside the 40 moves: an attempt at the state's peak, the object"
-        " pixel where its map is highest (state t: nearest the object's centroid). --no-peak:"
+        " pixel where its map is highest (state t: the centroid rule's pixel). --no-peak:"
         " the paper's 40 moves alone.",
     ),
     affordances: str | None = typer.Option(
@@ -200,14 +200,13 @@ def transitions_cmd(
     )
     fitted = None
     if cross_fit is not None:
-        from vtmodels.rl.plan import STATE_MODEL, fold_runs
+        from vtmodels.rl.plan import STATE_MODEL, fold_runs, state_fold_runs
 
         if splits is None or STATE_MODEL.get(state) is None:
             raise VtError("--cross-fit needs --splits and a state with a map (agn or agn-t)")
-        folds = fold_runs(cross_fit, setting, splits)
-        if folds is None:
+        fitted = state_fold_runs(fold_runs(cross_fit, setting, splits), state)
+        if fitted is None:
             raise VtError(f"{cross_fit}: does not hold every fold of {setting} (runs/MODEL/...)")
-        fitted = {f: runs[str(STATE_MODEL[state])] for f, runs in folds.items()}
     with progress_bar("transitions", "episodes") as progress:
         path = log_transitions(
             dataset,

@@ -36,8 +36,8 @@ The paper's network is ``DQNConfig()`` as it stands. What ``vt train dqn`` build
 
 * ``peak_action`` (where the transitions were logged with it, as ``vt transitions`` does by
   default): a 41st action beside the 40 moves, an attempt at the state's peak (the object pixel
-  where its map is highest, what the planner without RL tries; for T+RL, the object pixel
-  nearest the centroid), valued ``Q_s(s) + Q_peak(s)`` from a head of its own, plus its landing
+  where its map is highest, what the planner without RL tries; for T+RL, the ``centroid``
+  rule's pixel), valued ``Q_s(s) + Q_peak(s)`` from a head of its own, plus its landing
   term. From a random start the 40 moves cannot reach a narrow push band: the landing point of
   highest map value succeeded on 45 % of sim-vtgp's pushes where the map's argmax did on 92 %
   (``bench/reach.py --model``), so a planner of moves alone stayed below its own map.

@@ -370,12 +370,15 @@ class ExplorationEnv:
             assert self.affordance_fn is not None
             amap = np.asarray(self.affordance_fn(ep.image, ep.explorations, ep.start.affordance))
             obs["affordance_map"] = np.clip(np.rint(amap * 255.0), 0, 255).astype(np.uint8)
-        if self.config.peak_action:
+        # A map changes with every attempt, so its peak does; state t's peak reads only the
+        # episode's location map, affordance and pose, and is found once per episode.
+        if self.config.peak_action and (amap is not None or ep.peak is None):
 
             def angle_at(point: np.ndarray) -> float:
                 return self.sim.action_angle(ep.object_name, ep.start.pose, ep.action, point)
 
             ep.peak = peak_point(amap, ep.location_map, ep.start.affordance, angle_at)
+        if ep.peak is not None:
             obs["peak"] = ep.peak.copy()
         return obs
 

@@ -4,7 +4,7 @@
   model's map over the object's pixels after the explorations (:func:`non_rl_framework`).
 * The RL frameworks ``t+rl``, ``agn+rl``, ``agn-t+rl``: the DQN's greedy actions from the last
   exploration (:func:`rl_framework`): a move, or where the DQN was trained with it the peak
-  action, an attempt where the state's map is highest (for T+RL, at the object's centroid),
+  action, an attempt where the state's map is highest (for T+RL, at the `centroid` rule's pixel),
   with the learnt value of the start state,
   ``V(s_0) = max_a Q(s_0, a)``, beside the discounted return the greedy policy then gets,
   ``G = sum_{p=1..P} gamma^(p-1) r_p`` (the reward and the discount the DQN was trained with;
@@ -36,7 +36,7 @@ from vtmodels.rl.explore_env import (
     EpisodeStart,
     ExplorationEnv,
     ModelAffordanceMap,
-    map_argmax,
+    peak_point,
 )
 
 NON_RL = ("baseline", "agn", "agn-t")
@@ -94,7 +94,8 @@ def non_rl_framework(
     source as the RL frameworks': ``location_spec``, default the simulator's regions): the AGN
     loss supervises the map only at manipulation points, all of them on the object, so off the
     object the map is unconstrained and its global maximum often sits in an image corner. Where
-    the location map finds no object, the whole map is used.
+    the location map finds no object, the whole map is used. The point is
+    :func:`vtmodels.rl.explore_env.peak_point`, where the RL frameworks' peak action tries.
     """
     from vtmodels.rl.rollouts import location_source
 
@@ -108,10 +109,7 @@ def non_rl_framework(
         ep = env.episode
         assert ep is not None
         m = amap(ep.image, ep.explorations, start.affordance)
-        on_object = np.asarray(location(ep.image, ep.object_name, ep.start.pose)) > 0
-        if on_object.any():
-            m = np.where(on_object, m, -np.inf)
-        ok = env.try_at(map_argmax(m)).success
+        ok = env.try_at(peak_point(m, location(ep.image, ep.object_name, ep.start.pose))).success
         return Attempt(ok, ok, 1)
 
     affs = tuple(a for a in ENV_AFFORDANCES if amap.answers(a))

@@ -230,9 +230,7 @@ def run_plan(
             str(split_path),
             cfg,
             n_threads,
-            None
-            if folds is None or STATE_MODEL[s] is None
-            else {f: str(runs[str(STATE_MODEL[s])]) for f, runs in folds.items()},
+            state_fold_runs(folds, s),
         )
         for s in STATES
     }
@@ -305,6 +303,15 @@ def fold_runs(root: Path, setting: str, splits: Path) -> dict[int, dict[str, Pat
     return out
 
 
+def state_fold_runs(folds: dict[int, dict[str, Path]] | None, state: str) -> dict[int, str] | None:
+    """The runs of ``state``'s affordance model in every fold of :func:`fold_runs` (fold ->
+    run), the cross-fitting of its transitions; None without folds or for state ``t``."""
+    model = STATE_MODEL[state]
+    if folds is None or model is None:
+        return None
+    return {f: str(runs[model]) for f, runs in folds.items()}
+
+
 def _model_run(models: dict[str, Path], state: str) -> str | None:
     model = STATE_MODEL[state]
     return None if model is None else str(models[model])
@@ -326,4 +333,12 @@ def with_budget(cfg: PlanConfig, name: str) -> PlanConfig:
     return replace(cfg, budget=POLICY_BUDGETS[name])
 
 
-__all__ = ["STATES", "PlanConfig", "find_affordance_runs", "run_plan", "with_budget"]
+__all__ = [
+    "STATES",
+    "PlanConfig",
+    "find_affordance_runs",
+    "fold_runs",
+    "run_plan",
+    "state_fold_runs",
+    "with_budget",
+]
