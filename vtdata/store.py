@@ -33,7 +33,7 @@ import h5py
 import numpy as np
 
 from vtdata import schema as S
-from vtdata.atomic import atomic_path
+from vtdata.atomic import atomic_h5
 from vtdata.errors import VtDataError
 
 _LARGE = (S.IMAGE.path, S.MASK.path)  # chunked per sample; checked when loaded, not on open
@@ -538,7 +538,8 @@ def _root_attrs(ds: Dataset) -> dict[str, Any]:
 
 
 def write_dataset(ds: Dataset, path: str | os.PathLike[str]) -> Path:
-    """Validate ``ds`` and write it to ``path`` atomically (temporary file + rename).
+    """Validate ``ds`` and write it to ``path`` atomically (built in memory, then written
+    beside ``path`` and renamed; :func:`vtdata.atomic.atomic_h5`).
 
     Raises :class:`VtDataError` before anything is written when a field is malformed.
     """
@@ -551,40 +552,39 @@ def write_dataset(ds: Dataset, path: str | os.PathLike[str]) -> Path:
     by_path = {f.path: f for f in S.FIELDS}
     sums = {k: _field_digest(by_path[k], v) for k, v in cols.items()}
     sums[S.CHECKSUM_ATTRIBUTES_KEY] = _attrs_digest(attrs, cells)
-    with atomic_path(path) as tmp:
-        # HDF5 1.10 structures (object headers, B-trees and heaps carry checksums) and no
-        # variable-length strings (HDF5's global heap has no checksum, and damage there can
-        # hang the library): damaged metadata fails on open instead of being followed.
-        with h5py.File(tmp, "w", libver=("v110", "v112")) as h:
-            for k, v in attrs.items():
-                h.attrs[k] = _fixed_text(v) if isinstance(v, str) else v
-            h.attrs[S.ATTR_CHECKSUMS] = _fixed_text(json.dumps(sums, sort_keys=True))
-            for f in S.FIELDS:
-                if f.path not in cols:
-                    continue
-                v = cols[f.path]
-                if f.dtype == "str":
-                    texts = [str(x).encode("utf-8") for x in v.tolist()]
-                    width = max([1, *(len(t) for t in texts)])
-                    h.create_dataset(
-                        f.path, data=np.array(texts, dtype=h5py.string_dtype("utf-8", width))
-                    )
-                elif f.path in _LARGE and v.shape[0] > 0:
-                    h.create_dataset(
-                        f.path,
-                        data=v,
-                        chunks=(1, *v.shape[1:]),
-                        compression="gzip",
-                        compression_opts=4,
-                        shuffle=True,
-                        fletcher32=True,
-                    )
-                else:
-                    h.create_dataset(f.path, data=v)
-                h[f.path].attrs["unit"] = _fixed_text(f.unit)
-                h[f.path].attrs["doc"] = _fixed_text(f.doc)
-            if cells is not None:
-                h[S.OBJECT_NAME.path].attrs[S.OBJECTS_CELLS_ATTR] = _fixed_text(cells)
+    # HDF5 1.10 structures (object headers, B-trees and heaps carry checksums) and no
+    # variable-length strings (HDF5's global heap has no checksum, and damage there can
+    # hang the library): damaged metadata fails on open instead of being followed.
+    with atomic_h5(path, libver=("v110", "v112")) as h:
+        for k, v in attrs.items():
+            h.attrs[k] = _fixed_text(v) if isinstance(v, str) else v
+        h.attrs[S.ATTR_CHECKSUMS] = _fixed_text(json.dumps(sums, sort_keys=True))
+        for f in S.FIELDS:
+            if f.path not in cols:
+                continue
+            v = cols[f.path]
+            if f.dtype == "str":
+                texts = [str(x).encode("utf-8") for x in v.tolist()]
+                width = max([1, *(len(t) for t in texts)])
+                h.create_dataset(
+                    f.path, data=np.array(texts, dtype=h5py.string_dtype("utf-8", width))
+                )
+            elif f.path in _LARGE and v.shape[0] > 0:
+                h.create_dataset(
+                    f.path,
+                    data=v,
+                    chunks=(1, *v.shape[1:]),
+                    compression="gzip",
+                    compression_opts=4,
+                    shuffle=True,
+                    fletcher32=True,
+                )
+            else:
+                h.create_dataset(f.path, data=v)
+            h[f.path].attrs["unit"] = _fixed_text(f.unit)
+            h[f.path].attrs["doc"] = _fixed_text(f.doc)
+        if cells is not None:
+            h[S.OBJECT_NAME.path].attrs[S.OBJECTS_CELLS_ATTR] = _fixed_text(cells)
     return path
 
 

@@ -58,7 +58,7 @@ import numpy as np
 import torch
 
 from vtdata import schema as S
-from vtdata.atomic import atomic_path
+from vtdata.atomic import atomic_h5
 from vtdata.errors import VtDataError, VtError
 from vtmodels.rl.explore_env import (
     DIRECTIONS,
@@ -161,7 +161,7 @@ def write_transitions(
     provenance: Mapping[str, Any],
     epsilon: float | None = None,
 ) -> Path:
-    """Write ``log`` to ``path`` atomically (temporary file in the same folder, then rename).
+    """Write ``log`` to ``path`` atomically (:func:`vtdata.atomic.atomic_h5`).
     ``epsilon``: the behaviour's share of uniform actions (1.0 for random), an attribute."""
     path = Path(path)
     if log.n_rows == 0:
@@ -178,7 +178,7 @@ def write_transitions(
     peak = actions == PEAK_ACTION
     direction, step = np.where(peak, -1, direction), np.where(peak, -1, step)
     spec = observation_spec(log.state, log.peak_action)
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as h:
+    with atomic_h5(path) as h:
         h.attrs["vt_transitions"] = FORMAT_VERSION
         h.attrs["state"] = log.state
         h.attrs["policy"] = policy
