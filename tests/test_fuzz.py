@@ -9,6 +9,7 @@ of each outcome are printed (``pytest -s tests/test_fuzz.py``).
 
 from __future__ import annotations
 
+import shutil
 from collections import Counter
 from pathlib import Path
 
@@ -162,6 +163,7 @@ def test_damaged_mcap_logs(
         else:
             skipped[outcome(code, err, out)] += 1
             assert outcome(code, err, out) == "clean error", (kind, offset, length, code, err)
+        shutil.rmtree(case)  # an uncompressed case is over 11 MB: keep one on disk at a time
     print(
         f"\nmcap fuzz, {small_log.parent.name}, {len(data) / 1e6:.1f} MB ({N_CASES} cases, seed"
         f" {SEED}): {dict(counts)}; --skip-bad: {dict(skipped)}"
@@ -196,6 +198,7 @@ def test_damaged_dataset_files(
             counts[result] += 1
             assert result == "clean error", (kind, offset, length, code, err)
             assert str(path) in err, err
+        path.unlink()
     print(f"\ndataset fuzz ({N_CASES} cases, seed {SEED}): {dict(counts)}")
     assert counts["other"] == 0
     assert counts["clean error"] > 0 and counts["identical"] > 0
