@@ -16,7 +16,7 @@ import pytest
 from tests.conftest import run_vt
 from tests.test_policy_eval import _checkpoint
 from vtmodels.budgets import BUDGETS, POLICY_BUDGETS, PolicyBudget
-from vtmodels.rl.plan import STATES, PlanConfig, find_affordance_runs, run_plan
+from vtmodels.rl.plan import STATES, PlanConfig, _guide_run, find_affordance_runs, run_plan
 from vtmodels.rl.policy_eval import ROWS
 from vtmodels.rl.transitions import load_transitions
 
@@ -29,6 +29,7 @@ TINY = PolicyBudget(
     input_pool=4,
     min_episodes=0,
     description="smoke test",
+    t_behaviour_model="agn-t",  # the guided log of state t (the named budgets follow t's peak)
 )
 
 
@@ -57,7 +58,12 @@ def test_named_policy_budgets_train_their_models_with_a_named_training_budget() 
     for b in POLICY_BUDGETS.values():
         assert b.affordance_budget in BUDGETS and b.min_episodes >= 300
         assert b.behaviour in ("random", "eps-greedy") and b.algo in ("cql", "dqn")
+        # state t's log follows its own peak, not a map its state does not show
+        assert b.t_behaviour_model is None
+        assert _guide_run({"agn-t": Path("runs/agn-t")}, "t", b) is None
     assert POLICY_BUDGETS["cpu"].affordance_budget == "cpu"
+    assert _guide_run({"agn-t": Path("runs/agn-t")}, "t", TINY) == "runs/agn-t"
+    assert _guide_run({"agn-t": Path("runs/agn-t")}, "agn-t", TINY) is None
 
 
 @pytest.mark.slow

@@ -66,8 +66,9 @@ class PolicyBudget:
     ``transition_poses`` random poses per configuration logged for each DQN by the
     ``behaviour`` policy (``random``, or ``eps-greedy``: a uniform action with probability
     ``epsilon``, else the peak action, the attempt at the state's map's highest object pixel, and
-    for state ``t``, which has no map, the landing point (the peak's among them) that the map of
-    ``t_behaviour_model`` rates highest), the DQN's
+    for state ``t``, which has no map, at its own peak, the ``centroid`` rule's pixel; or, where
+    ``t_behaviour_model`` names an affordance model, the landing point (the peak's among them)
+    that its map rates highest, which the state does not show), the DQN's
     ``dqn_updates`` (None: ``dqn_epochs`` passes over the transitions) at ``input_pool`` with the
     learner ``algo`` (``cql`` with ``cql_alpha``, or ``dqn``), and at least ``min_episodes``
     attempts per (framework, affordance, explorations) cell."""
@@ -82,7 +83,7 @@ class PolicyBudget:
     description: str
     behaviour: str = "eps-greedy"
     epsilon: float = 0.3
-    t_behaviour_model: str | None = "agn-t"
+    t_behaviour_model: str | None = None
     algo: str = "cql"
     cql_alpha: float = 1.0
 

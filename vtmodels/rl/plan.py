@@ -11,8 +11,9 @@ One command from a simulated dataset to the six frameworks' success rates:
 2. **Transitions.** For each RL state (``t``, ``agn``, ``agn-t``) the budget's behaviour policy
    (eps-greedy on the map, or random) is rolled in the simulator
    (:func:`vtmodels.rl.rollouts.log_transitions`) on the same poses and explorations, the agn
-   states reading the maps of the step-1 models (and the eps-greedy log of state ``t`` following
-   the map of the budget's ``t_behaviour_model``): ``OUT/transitions/STATE.h5``. Where the
+   states reading the maps of the step-1 models, the eps-greedy log of state ``t`` following its
+   own peak (or the map of the budget's ``t_behaviour_model`` where it names one):
+   ``OUT/transitions/STATE.h5``. Where the
    affordance runs hold every fold of the setting (a five-fold ``vt eval`` folder), the
    training configurations' maps are cross-fitted: each is read from the run of the fold that
    holds that configuration out (:class:`vtmodels.rl.rollouts.CrossFittedMaps`), so that the
