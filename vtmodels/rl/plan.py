@@ -42,6 +42,7 @@ from typing import Any
 
 from vtdata.errors import VtError
 from vtmodels.budgets import POLICY_BUDGETS, PolicyBudget
+from vtmodels.evaluation.eval_config import run_dir_for
 from vtmodels.rl.explore_env import STATES
 from vtmodels.rl.policy_eval import NON_RL, RL_STATE, RUN_FOLDERS
 
@@ -85,7 +86,7 @@ def find_affordance_runs(root: Path, setting: str, fold: int) -> dict[str, Path]
     foldF`` (a ``vt eval`` folder) or ``root/MODEL``; a VtError names what is missing."""
     found: dict[str, Path] = {}
     for model in NON_RL:
-        for candidate in (root / "runs" / model / setting / f"fold{fold}", root / model):
+        for candidate in (run_dir_for(root, model, setting, fold), root / model):
             if (candidate / "checkpoint.json").is_file():
                 found[model] = candidate
                 break
@@ -297,7 +298,7 @@ def fold_runs(root: Path, setting: str, splits: Path) -> dict[int, dict[str, Pat
 
     out: dict[int, dict[str, Path]] = {}
     for f in range(load_splits(splits).n_folds):
-        runs = {m: root / "runs" / m / setting / f"fold{f}" for m in NON_RL}
+        runs = {m: run_dir_for(root, m, setting, f) for m in NON_RL}
         if not all((r / "checkpoint.json").is_file() for r in runs.values()):
             return None
         out[f] = runs
