@@ -245,6 +245,12 @@ def train_dqn_cmd(
     cql_alpha: float = typer.Option(
         1.0, "--cql-alpha", help="cql: weight of the conservative term (d3rlpy's default 1)."
     ),
+    cql_temperature: float = typer.Option(
+        1.0,
+        "--cql-temperature",
+        help="cql: temperature tau of the term's log-sum-exp, tau x logsumexp(Q / tau), over the"
+        " values before the bound (1: CQL(H) as published).",
+    ),
     epochs: int = typer.Option(20, "--epochs", help="Passes over the training transitions."),
     max_updates: int | None = typer.Option(
         None, "--max-updates", help="Stop after this many updates (overrides --epochs)."
@@ -275,6 +281,7 @@ def train_dqn_cmd(
     cfg = DQNTrainConfig(
         algo=algo,
         cql_alpha=cql_alpha,
+        cql_temperature=cql_temperature,
         gamma=gamma,
         lr=lr,
         batch_size=batch_size,
@@ -460,9 +467,11 @@ def print_policy_table(results: dict[str, Any], con: Console) -> None:
     for name, learner in learners.items():
         behaviour = results["frameworks"][name].get("behaviour") or {}
         alpha, eps = learner.get("cql_alpha"), behaviour.get("epsilon")
+        tau = learner.get("cql_temperature")
         con.print(
             f"{name}: learner {learner.get('algo')}"
-            + ("" if alpha is None else f" (alpha {alpha:g})")
+            + ("" if alpha is None else f" (alpha {alpha:g}")
+            + ("" if alpha is None else ")" if tau is None else f", temperature {tau:g})")
             + f", gamma {learner.get('gamma')}; behaviour {behaviour.get('policy')}"
             + ("" if eps is None else f" (epsilon {eps:g})"),
             soft_wrap=True,

@@ -43,13 +43,38 @@ def test_conservative_term_by_hand() -> None:
     )
 
 
+def test_conservative_term_temperature_by_hand() -> None:
+    # tau * log(e^(1/tau) + e^(0/tau)) - Q_logged, at tau = 0.5 and logged action 1 (Q = 0):
+    # 0.5 * log(e^2 + 1).
+    q = torch.tensor([[1.0, 0.0]])
+    value = conservative_term(q, torch.tensor([1]), temperature=0.5)
+    assert float(value) == pytest.approx(0.5 * math.log(math.exp(2.0) + 1.0), rel=1e-6)
+    # A cold log-sum-exp is the hard maximum: max_a Q - Q_logged, the gap to the best action.
+    cold = conservative_term(torch.tensor([[0.3, 1.2, -0.4]]), torch.tensor([0]), 1e-3)
+    assert float(cold) == pytest.approx(1.2 - 0.3, abs=1e-3)
+    with pytest.raises(VtError, match="--cql-temperature"):
+        DQNTrainConfig(cql_temperature=0.0)
+
+
 def _learner(
-    tmp_path: Path, algo: str, alpha: float, huber: bool = False, bounded: bool = True
+    tmp_path: Path,
+    algo: str,
+    alpha: float,
+    huber: bool = False,
+    bounded: bool = True,
+    temperature: float = 1.0,
 ) -> tuple:
     path = write_log(tmp_path, "t", n_poses=2)
     data = load_transitions(path)
     cfg = data.dqn_config(**_tiny(), bounded=bounded)
-    train = DQNTrainConfig(algo=algo, cql_alpha=alpha, huber=huber, gamma=0.9, seed=3)
+    train = DQNTrainConfig(
+        algo=algo,
+        cql_alpha=alpha,
+        cql_temperature=temperature,
+        huber=huber,
+        gamma=0.9,
+        seed=3,
+    )
     learner = DQNLearner(cfg, train, ObservationStats.fit(data.touch))
     # A target network unlike the online one, so that the Double-DQN argmax matters.
     with torch.no_grad():
@@ -81,6 +106,23 @@ def test_cql_loss_is_the_td_loss_plus_alpha_times_the_gap(tmp_path: Path) -> Non
     gap = float(np.mean(lse - joint[np.arange(joint.shape[0]), logged]))
     assert metrics["conservative"] == pytest.approx(gap, rel=1e-5)
     assert float(loss) == pytest.approx(metrics["td_loss"] + 0.7 * gap, rel=1e-5)
+
+
+def test_the_loss_uses_the_temperature(tmp_path: Path) -> None:
+    learner, batch = _learner(tmp_path, "cql", 0.7, temperature=0.25)
+    loss, metrics = learner.loss(batch)
+    with torch.no_grad():
+        joint = learner.online(learner.prepare(batch["observations"])).logits().numpy()
+    z = joint / 0.25
+    m = z.max(axis=1, keepdims=True)
+    soft = 0.25 * (m[:, 0] + np.log(np.exp(z - m).sum(axis=1)))
+    gap = float(np.mean(soft - joint[np.arange(joint.shape[0]), batch["action"].numpy()]))
+    assert metrics["conservative"] == pytest.approx(gap, rel=1e-5)
+    assert float(loss) == pytest.approx(metrics["td_loss"] + 0.7 * gap, rel=1e-5)
+    # Colder than CQL(H): tau * logsumexp(z / tau) grows with tau (its derivative is the
+    # entropy of softmax(z / tau)), so on the same network and batch the gap is smaller.
+    warm = _learner(tmp_path / "warm", "cql", 0.7)[0].loss(batch)[1]["conservative"]
+    assert gap < warm
 
 
 def test_cql_loss_matches_d3rlpy_discrete_cql(tmp_path: Path) -> None:
@@ -152,5 +194,11 @@ def test_algo_is_checked_and_recorded(tmp_path: Path) -> None:
     cfg = load_transitions(path).dqn_config(**_tiny())
     run = train_dqn(path, tmp_path / "run", DQNTrainConfig(max_updates=2, batch_size=8), cfg)
     learner, meta = load_dqn(run)
-    assert meta["learner"] == {"algo": "cql", "gamma": 0.9, "double": True, "cql_alpha": 1.0}
+    assert meta["learner"] == {
+        "algo": "cql",
+        "gamma": 0.9,
+        "double": True,
+        "cql_alpha": 1.0,
+        "cql_temperature": 1.0,
+    }
     assert learner.train_config.algo == "cql" and learner.train_config.cql_alpha == 1.0

@@ -70,8 +70,8 @@ class PolicyBudget:
     ``t_behaviour_model`` names an affordance model, the landing point (the peak's among them)
     that its map rates highest, which the state does not show), the DQN's
     ``dqn_updates`` (None: ``dqn_epochs`` passes over the transitions) at ``input_pool`` with the
-    learner ``algo`` (``cql`` with ``cql_alpha``, or ``dqn``), and at least ``min_episodes``
-    attempts per (framework, affordance, explorations) cell."""
+    learner ``algo`` (``cql`` with ``cql_alpha`` and ``cql_temperature``, or ``dqn``), and at
+    least ``min_episodes`` attempts per (framework, affordance, explorations) cell."""
 
     name: str
     affordance_budget: str
@@ -86,6 +86,7 @@ class PolicyBudget:
     t_behaviour_model: str | None = None
     algo: str = "cql"
     cql_alpha: float = 1.0
+    cql_temperature: float = 1.0
 
     def to_dict(self) -> dict[str, object]:
         return dict(self.__dict__)

@@ -100,10 +100,13 @@ class DQNTrainConfig:
     network every ``target_update_interval`` updates. ``huber``: Huber instead of squared TD loss.
     ``algo``: ``cql`` (TD loss + ``cql_alpha`` times the conservative term, module docstring) or
     ``dqn`` (the TD loss alone, the paper's); ``cql_alpha`` is ignored by ``dqn``.
+    ``cql_temperature``: the log-sum-exp's temperature ``tau`` (``tau * logsumexp(Q / tau)``, as
+    RLlib's CQL ``temperature``; 1 is CQL(H) as published and as d3rlpy has it).
     """
 
     algo: str = "cql"
     cql_alpha: float = 1.0
+    cql_temperature: float = 1.0
     gamma: float = 0.9
     lr: float = 3e-4
     batch_size: int = 64
@@ -121,6 +124,8 @@ class DQNTrainConfig:
             raise VtError(f"--algo {self.algo!r} is not one of {', '.join(ALGOS)}")
         if not (math.isfinite(self.cql_alpha) and self.cql_alpha >= 0):
             raise VtError(f"--cql-alpha {self.cql_alpha}: expected a number >= 0")
+        if not (math.isfinite(self.cql_temperature) and self.cql_temperature > 0):
+            raise VtError(f"--cql-temperature {self.cql_temperature}: expected a number > 0")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -135,14 +140,19 @@ class DQNTrainConfig:
         out: dict[str, Any] = {"algo": self.algo, "gamma": self.gamma, "double": self.double}
         if self.algo == "cql":
             out["cql_alpha"] = self.cql_alpha
+            out["cql_temperature"] = self.cql_temperature
         return out
 
 
-def conservative_term(joint_q: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-    """CQL(H)'s regulariser ``(1/B) sum_b [logsumexp_a Q(s_b, a) - Q(s_b, a_b)]``: a scalar
-    from the joint values ``joint_q`` [B, A] and the logged joint actions ``action`` [B]."""
+def conservative_term(
+    joint_q: torch.Tensor, action: torch.Tensor, temperature: float = 1.0
+) -> torch.Tensor:
+    """CQL(H)'s regulariser ``(1/B) sum_b [tau logsumexp_a (Q(s_b, a) / tau) - Q(s_b, a_b)]``: a
+    scalar from the joint values ``joint_q`` [B, A], the logged joint actions ``action`` [B] and
+    the temperature ``tau`` (1: CQL(H) as published)."""
     logged = joint_q.gather(1, action[:, None]).squeeze(1)
-    return (torch.logsumexp(joint_q, dim=1) - logged).mean()
+    soft = torch.logsumexp(joint_q / temperature, dim=1) * temperature
+    return (soft - logged).mean()
 
 
 class DQNLearner:
@@ -206,7 +216,9 @@ class DQNLearner:
         metrics = {"td_loss": float(td.detach()), "q_mean": float(q.detach().mean())}
         loss = td
         if self.train_config.algo == "cql":
-            conservative = conservative_term(branches.logits(), action)
+            conservative = conservative_term(
+                branches.logits(), action, self.train_config.cql_temperature
+            )
             loss = td + self.train_config.cql_alpha * conservative
             metrics["conservative"] = float(conservative.detach())
         metrics["loss"] = float(loss.detach())

@@ -167,6 +167,7 @@ def _state_chain(
     train = DQNTrainConfig(
         algo=cfg.algo or b.algo,
         cql_alpha=b.cql_alpha,
+        cql_temperature=b.cql_temperature,
         n_epochs=b.dqn_epochs,
         max_updates=b.dqn_updates,
         seed=cfg.seed,

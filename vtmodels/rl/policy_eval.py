@@ -468,6 +468,8 @@ def _row_note(provenance: Mapping[str, Any]) -> str:
     parts = [str(learner.get("algo"))]
     if learner.get("cql_alpha") is not None:
         parts[0] += f" alpha={learner['cql_alpha']:g}"
+    if learner.get("cql_temperature") is not None:
+        parts[0] += f" tau={learner['cql_temperature']:g}"
     if behaviour.get("policy"):
         eps = behaviour.get("epsilon")
         parts.append(str(behaviour["policy"]) + ("" if eps is None else f" eps={eps:g}"))
