@@ -105,7 +105,7 @@ def test_cql_loss_is_the_td_loss_plus_alpha_times_the_gap(tmp_path: Path) -> Non
     lse = m[:, 0] + np.log(np.exp(joint - m).sum(axis=1))
     gap = float(np.mean(lse - joint[np.arange(joint.shape[0]), logged]))
     assert metrics["conservative"] == pytest.approx(gap, rel=1e-5)
-    assert float(loss) == pytest.approx(metrics["td_loss"] + 0.7 * gap, rel=1e-5)
+    assert float(loss.detach()) == pytest.approx(metrics["td_loss"] + 0.7 * gap, rel=1e-5)
 
 
 def test_the_loss_uses_the_temperature(tmp_path: Path) -> None:
@@ -118,7 +118,7 @@ def test_the_loss_uses_the_temperature(tmp_path: Path) -> None:
     soft = 0.25 * (m[:, 0] + np.log(np.exp(z - m).sum(axis=1)))
     gap = float(np.mean(soft - joint[np.arange(joint.shape[0]), batch["action"].numpy()]))
     assert metrics["conservative"] == pytest.approx(gap, rel=1e-5)
-    assert float(loss) == pytest.approx(metrics["td_loss"] + 0.7 * gap, rel=1e-5)
+    assert float(loss.detach()) == pytest.approx(metrics["td_loss"] + 0.7 * gap, rel=1e-5)
     # Colder than CQL(H): tau * logsumexp(z / tau) grows with tau (its derivative is the
     # entropy of softmax(z / tau)), so on the same network and batch the gap is smaller.
     warm = _learner(tmp_path / "warm", "cql", 0.7)[0].loss(batch)[1]["conservative"]
@@ -179,7 +179,7 @@ def test_cql_loss_matches_d3rlpy_discrete_cql(tmp_path: Path) -> None:
     loss, metrics = learner.loss(batch)
     assert metrics["td_loss"] == pytest.approx(float(theirs.td_loss), rel=1e-5)
     assert metrics["conservative"] == pytest.approx(float(theirs.conservative_loss), rel=1e-5)
-    assert float(loss) == pytest.approx(float(theirs.loss), rel=1e-5)
+    assert float(loss.detach()) == pytest.approx(float(theirs.loss), rel=1e-5)
 
 
 def test_algo_is_checked_and_recorded(tmp_path: Path) -> None:
