@@ -120,9 +120,8 @@ def main() -> None:
     def starts(configs: list[str], poses: int, seed: int) -> list[Any]:
         return episode_starts(configs, sim.sample_pose, affs, poses, (1, 2), seed)
 
-    train_obs, train_p = labelled_starts(
-        env, sim, starts(train_configs, args.poses, args.seed), args.draws, args.seed
-    )
+    train_starts = starts(train_configs, args.poses, args.seed)
+    train_obs, train_p = labelled_starts(env, sim, train_starts, args.draws, args.seed)
     test_starts = starts(list(held.test_configs), args.test_poses, args.seed + 1)
     test_obs, test_p = labelled_starts(env, sim, test_starts, args.draws, args.seed + 1)
     print(
@@ -153,19 +152,18 @@ def main() -> None:
         print(f"taught {name} in {time.perf_counter() - t1:.0f} s")
     aff_of = np.array([s.affordance for s in test_starts])
     e_of = np.array([s.n_explorations for s in test_starts])
-    train_aff = np.array([s.affordance for s in starts(train_configs, args.poses, args.seed)])
+    train_aff = np.array([s.affordance for s in train_starts])
     print(
         "affordance | e | starts | peak | "
         + " | ".join(f"taught, {k} (train)" for k in columns)
         + " | best of 41"
     )
     for aff in affs:
+        tm = np.flatnonzero(train_aff == aff)
         for e in (1, 2):
-            m = (aff_of == aff) & (e_of == e)
-            rows = np.flatnonzero(m)
+            rows = np.flatnonzero((aff_of == aff) & (e_of == e))
             cells = [f"{100 * test_p[rows, PEAK_ACTION].mean():.1f}"]
             for tr, te in columns.values():
-                tm = np.flatnonzero(train_aff == aff)
                 cells.append(
                     f"{100 * test_p[rows, te[rows]].mean():.1f} "
                     f"({100 * train_p[tm, tr[tm]].mean():.1f})"

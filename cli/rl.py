@@ -466,12 +466,15 @@ def print_policy_table(results: dict[str, Any], con: Console) -> None:
     }
     for name, learner in learners.items():
         behaviour = results["frameworks"][name].get("behaviour") or {}
-        alpha, eps = learner.get("cql_alpha"), behaviour.get("epsilon")
-        tau = learner.get("cql_temperature")
+        eps = behaviour.get("epsilon")
+        terms = [
+            f"{label} {learner[key]:g}"
+            for key, label in (("cql_alpha", "alpha"), ("cql_temperature", "temperature"))
+            if learner.get(key) is not None
+        ]
         con.print(
             f"{name}: learner {learner.get('algo')}"
-            + ("" if alpha is None else f" (alpha {alpha:g}")
-            + ("" if alpha is None else ")" if tau is None else f", temperature {tau:g})")
+            + (f" ({', '.join(terms)})" if terms else "")
             + f", gamma {learner.get('gamma')}; behaviour {behaviour.get('policy')}"
             + ("" if eps is None else f" (epsilon {eps:g})"),
             soft_wrap=True,
